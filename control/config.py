@@ -1,0 +1,75 @@
+"""Controller configuration: one frozen dataclass, SI units and radians.
+
+Scenario files give angles in degrees; ``scenarios.spec`` converts them. Defaults are the
+paper's (Sec. IV-A) unless DESIGN.md says why not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+CbfGains = Literal["poles", "paper"]
+MarginKind = Literal["none", "paper", "sigma"]
+BemMethod = Literal["newton", "gradient"]
+MpcBackend = Literal["clarabel", "cvxpy"]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """All knobs of ``control.controller.SkiStuntController``.
+
+    CBF gains: ``cbf_gains = "poles"`` uses real negative poles -p1, -p2 for the
+    high-order CBF  h_dd + (p1 + p2) h_d + p1 p2 h >= 0  (DESIGN 2, item 2);
+    ``"paper"`` uses the paper's gamma = [1, 1.5]  (h_dd + 1.5 h_d + 1.0 h >= 0, complex
+    poles: h may dip below zero even with a perfect model).
+    """
+
+    horizon: int = 5
+    dt: float = 0.02  # control period [s]
+    # MPC weights (paper: W1 = diag(20, 20, 20, 10, 10, 10), W2 = diag(5, 5)) on
+    # e = chi_d - chi, chi = [x, y, roll, x_dot, y_dot, roll_dot], and e_u = u_s - u_nom.
+    w_state: tuple[float, float, float, float, float, float] = (20.0, 20.0, 20.0, 10.0, 10.0, 10.0)
+    w_input: tuple[float, float] = (5.0, 5.0)
+    # Barriers
+    use_cbf: bool = True  # obstacle barriers
+    use_roll_cbf: bool = True  # roll angle and roll rate barriers
+    cbf_gains: CbfGains = "poles"
+    obstacle_poles: tuple[float, float] = (1.0, 2.0)  # [1/s]
+    roll_poles: tuple[float, float] = (8.0, 8.0)  # [1/s]
+    roll_rate_pole: float = 8.0  # [1/s] first-order CBF on roll rate
+    paper_gamma: tuple[float, float] = (1.0, 1.5)  # (gamma_0 on h, gamma_1 on h_dot)
+    roll_max: float = math.radians(10.0)  # [rad] upper roll bound (toward rollover)
+    roll_min: float = math.radians(-10.0)  # [rad] lower bound for the two-wheel plan
+    roll_rate_max: float = math.radians(50.0)  # [rad/s]
+    margin: MarginKind = "sigma"
+    margin_probability: float = 0.95  # eta for the "sigma" margin
+    slack_weight: float = 1.0e4  # L1 weight per barrier per step
+    # Roll law (eq 21) and speed scheduling of its gains
+    kp: float = 35.0  # [1/s^2]
+    kd: float = 20.0  # [1/s]
+    gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
+    # Steering and speed
+    steer_max: float = math.radians(30.0)  # [rad]
+    steer_rate_max: float = math.radians(400.0)  # [rad/s]
+    min_speed: float = 0.5  # [m/s] floor for steer-from-yaw-rate (singular at v = 0)
+    speed_gain: float = 2.0  # [1/s] planar nominal speed loop
+    heading_gain: float = 2.0  # [1/s] planar nominal heading loop
+    goal_tolerance: float = 0.5  # [m]
+    # Learning
+    use_gp: bool = True
+    # BEM (DESIGN 2, item 4)
+    bem_method: BemMethod = "newton"
+    bem_alpha: float = 0.05  # gradient step of the paper's method (in degrees, see bem.py)
+    bem_eps: float = 0.005
+    # Solver
+    backend: MpcBackend = "clarabel"
+
+    def __post_init__(self) -> None:
+        if self.horizon < 1:
+            raise ValueError(f"controller.horizon must be >= 1, got {self.horizon}")
+        if not self.dt > 0:
+            raise ValueError(f"controller.dt must be > 0, got {self.dt}")
+        if not 0.5 < self.margin_probability < 1:
+            raise ValueError("controller.margin_probability must lie in (0.5, 1)")

@@ -1,0 +1,1 @@
+"""Residual learning: excitation data, residual targets, one GP per output, fast predictor."""

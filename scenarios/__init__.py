@@ -1,0 +1,1 @@
+"""Scenario files, the runner that wires plant and controller together, metrics, plots, CLI."""

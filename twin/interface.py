@@ -1,0 +1,182 @@
+"""The plant interface shared by the MuJoCo twin and the analytic plant.
+
+Everything crossing this boundary is a plain frozen value in the paper's coordinates and
+SI units (angles in radians):
+
+* position (x, y) of the rear contact point C2 in the inertial frame [m],
+* yaw psi [rad], yaw rate [rad/s],
+* roll measured from the balanced two-wheel pose [rad]: 0 = CoM above the contact line
+  C1C2, -phi_G = four wheels on the ground, > 0 leans toward the training wheel /
+  full rollover,
+* speed v along the heading [m/s] and planar velocity (x_dot, y_dot) [m/s],
+* steer angle of the (virtual, bicycle) front wheel [rad], positive = left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+
+StartMode = Literal["two-wheel", "four-wheel"]
+
+
+@dataclass(frozen=True)
+class TruckState:
+    """Observed state of the truck at time ``t`` [s] (paper coordinates, SI, radians)."""
+
+    t: float
+    x: float
+    y: float
+    yaw: float
+    roll: float
+    roll_rate: float
+    speed: float
+    steer: float
+    yaw_rate: float
+    x_dot: float
+    y_dot: float
+
+    def as_array(self) -> np.ndarray:
+        """[t, x, y, yaw, roll, roll_rate, speed, steer, yaw_rate, x_dot, y_dot], shape (11,)."""
+        return np.array(
+            [self.t, self.x, self.y, self.yaw, self.roll, self.roll_rate, self.speed,
+             self.steer, self.yaw_rate, self.x_dot, self.y_dot]
+        )
+
+    @staticmethod
+    def field_names() -> tuple[str, ...]:
+        return ("t", "x", "y", "yaw", "roll", "roll_rate", "speed", "steer", "yaw_rate",
+                "x_dot", "y_dot")
+
+
+@dataclass(frozen=True)
+class Command:
+    """What the controller asks of the plant for one control period.
+
+    ``speed`` [m/s] is the set-point of the drive's speed loop; ``steer`` [rad] the
+    set-point of the steering servo (the plant applies its own rate limit, if any).
+    """
+
+    speed: float
+    steer: float
+
+
+@dataclass(frozen=True)
+class StartPose:
+    """Initial condition. ``roll`` counts only in two-wheel mode (four-wheel rests at -phi_G)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw: float = 0.0
+    speed: float = 0.0
+    mode: StartMode = "two-wheel"
+    roll: float = 0.0
+    roll_rate: float = 0.0
+    steer: float = 0.0
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """Circular obstacle (a cylinder in the twin). ``buffer`` is the paper's R_eps [m]."""
+
+    x: float
+    y: float
+    radius: float
+    buffer: float = 0.0
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """A wedge ramp under one side of the truck (twin only).
+
+    ``x, y`` is the foot of the ramp [m], ``yaw`` its direction of travel [rad], ``length``
+    along it [m], ``width`` across [m], ``height`` at its end [m]; ``lateral_offset`` moves
+    it sideways from the path of C2 [m] (positive = left).
+    """
+
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    height: float
+    lateral_offset: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlantFlags:
+    """Contact situation after the last ``advance`` (events are derived from changes)."""
+
+    two_wheel: bool  # stunt-side wheels only (the other side lifted)
+    training_wheel: bool  # the outrigger touches the ground
+    rolled_over: bool  # beyond the training wheel / on the roof: the run is lost
+    collided: bool  # touched or entered an obstacle
+    on_ramp: bool = False
+
+
+@dataclass(frozen=True)
+class PlantEvent:
+    """Something that happened at time ``t``: ``kind`` is one of lift-off, touch-down,
+    training-wheel-on, training-wheel-off, rollover, collision, ramp-on, ramp-off."""
+
+    t: float
+    kind: str
+    detail: str = ""
+
+
+class PlantConfigError(ValueError):
+    """Bad plant input (missing or broken model file, start inside an obstacle, ...).
+    The message is one line naming what is wrong; the CLI turns it into exit code 2."""
+
+
+class PlantDivergedError(RuntimeError):
+    """The simulation produced NaN/inf or a MuJoCo warning. Carries the last states so the
+    runner can still write what happened."""
+
+    def __init__(self, message: str, last_states: list[TruckState] | None = None) -> None:
+        super().__init__(message)
+        self.last_states: list[TruckState] = list(last_states or [])
+
+
+class Plant(Protocol):
+    """What a plant offers the scenario runner.
+
+    Usage: ``state = plant.reset(start)``; then per control period
+    ``plant.apply(cmd); state = plant.advance(dt)``; ``plant.flags()`` and
+    ``plant.drain_events()`` report contacts.
+    """
+
+    name: str
+
+    def reset(self, start: StartPose, seed: int = 0) -> TruckState: ...
+
+    def apply(self, command: Command) -> None: ...
+
+    def advance(self, dt: float) -> TruckState: ...
+
+    def observe(self) -> TruckState: ...
+
+    def flags(self) -> PlantFlags: ...
+
+    def drain_events(self) -> list[PlantEvent]: ...
+
+    def true_state(self) -> TruckState:
+        """Noise-free, delay-free state (for residual learning and metrics, never control)."""
+        ...
+
+    def true_accelerations(self) -> TrueAccelerations:
+        """Accelerations over the last ``advance`` from the true state (for residual targets)."""
+        ...
+
+
+@dataclass(frozen=True)
+class TrueAccelerations:
+    """Ground-truth accelerations for residual learning: x_dd, y_dd [m/s^2] of C2 and
+    roll_dd [rad/s^2], measured from the plant's true state (not the noisy sensors)."""
+
+    x_dd: float
+    y_dd: float
+    roll_dd: float
+    extra: dict[str, float] = field(default_factory=dict)
