@@ -36,7 +36,7 @@ class ControllerConfig:
     use_cbf: bool = True  # obstacle barriers
     use_roll_cbf: bool = True  # roll angle and roll rate barriers
     cbf_gains: CbfGains = "poles"
-    obstacle_poles: tuple[float, float] = (1.0, 2.0)  # [1/s]
+    obstacle_poles: tuple[float, float] = (1.0, 2.0)  # [1/s]; psi(0) >= 0 head-on needs larger
     roll_poles: tuple[float, float] = (8.0, 8.0)  # [1/s]
     roll_rate_pole: float = 8.0  # [1/s] first-order CBF on roll rate
     paper_gamma: tuple[float, float] = (1.0, 1.5)  # (gamma_0 on h, gamma_1 on h_dot)
@@ -45,18 +45,28 @@ class ControllerConfig:
     roll_rate_max: float = math.radians(50.0)  # [rad/s]
     margin: MarginKind = "sigma"
     margin_probability: float = 0.95  # eta for the "sigma" margin
+    margin_time: float = 1.0  # [s] T_m of the "sigma" margin, delta = z sigma T_m^2 / 2
     slack_weight: float = 1.0e4  # L1 weight per barrier per step
     # Roll law (eq 21) and speed scheduling of its gains
+    # kd: the paper's kd = 20 with kp = 35 is overdamped (poles -1.9 and -18 1/s): the roll
+    # trails the BEM target by ~0.5 s and the truck overshoots every turn. kd = 12 ~ 2 sqrt(kp)
+    # is critically damped (double pole at -5.9 1/s). Set kd = 20 to run the paper's value.
     kp: float = 35.0  # [1/s^2]
-    kd: float = 20.0  # [1/s]
+    kd: float = 12.0  # [1/s]
     gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
     # Steering and speed
     steer_max: float = math.radians(30.0)  # [rad]
     steer_rate_max: float = math.radians(400.0)  # [rad/s]
     min_speed: float = 0.5  # [m/s] floor for steer-from-yaw-rate (singular at v = 0)
     speed_gain: float = 2.0  # [1/s] planar nominal speed loop
-    heading_gain: float = 2.0  # [1/s] planar nominal heading loop
+    heading_gain: float = 1.0  # gain on the pure-pursuit curvature of the nominal law
+    lookahead_s: float = 1.0  # [s] look-ahead along a line reference
     goal_tolerance: float = 0.5  # [m]
+    plan_roll_rate_max: float = math.radians(60.0)  # [rad/s] BEM roll rate the plan may ask
+    speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
+    tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
+    tie_break_fraction: float = 0.3  # left bias, as a fraction of the BEM yaw-rate bound
+    bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
     # Learning
     use_gp: bool = True
     # BEM (DESIGN 2, item 4)

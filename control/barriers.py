@@ -1,0 +1,218 @@
+"""Barrier functions and their (high-order) CBF constraints.
+
+Barriers (DESIGN 2, items 1 and 8, and the paper's Sec. IV-A):
+
+* obstacle i, safe OUTSIDE (the paper's printed sign is inverted):
+      h_obs = |r - c_i|^2 - rho_i^2 - m_paper,       rho_i = R_i + R_eps,i (+ delta_sigma)
+* roll angle (paper's form):
+      h_roll = (roll_max + phi_G)^2 - (roll + phi_G)^2 - m_roll
+  which for roll > -phi_G is the upper bound roll <= roll_max (shrunk by the margin),
+* roll rate:  h_rate = roll_rate_max^2 - roll_rate^2.
+
+High-order CBF for relative degree 2 (planar position and roll angle):
+      psi = h_dd + k1 h_d + k0 h >= 0,
+with gains from real negative poles -p1, -p2: k1 = p1 + p2, k0 = p1 p2 (DESIGN 2 item 2),
+or the paper's gamma = [1, 1.5]: k0 = 1, k1 = 1.5 (complex poles). Relative degree 1
+(roll rate): h_d + p h >= 0.
+
+Margins (``margin_kind``): "none"; "paper" subtracts the GP variance from h as printed
+(mixes units, DESIGN 2 item 8); "sigma" grows the keep-out radius by the displacement an
+acceleration error of std sigma causes in T_m seconds at z-score z_eta:
+      delta = z_eta * sigma * T_m^2 / 2   [m]   (or [rad] for roll),
+which keeps h in m^2 (rad^2) and states the probability eta it is meant for.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import norm
+
+
+@dataclass(frozen=True)
+class HocbfGains:
+    """psi = h_dd + k1 h_d + k0 h >= 0."""
+
+    k0: float
+    k1: float
+    source: str
+
+    @staticmethod
+    def from_poles(p1: float, p2: float) -> HocbfGains:
+        if not (p1 > 0 and p2 > 0):
+            raise ValueError(
+                f"CBF poles must be real and negative (give p1, p2 > 0), got {p1}, {p2}"
+            )
+        return HocbfGains(k0=p1 * p2, k1=p1 + p2, source=f"poles -{p1:g}, -{p2:g}")
+
+    @staticmethod
+    def paper(gamma0: float = 1.0, gamma1: float = 1.5) -> HocbfGains:
+        return HocbfGains(k0=gamma0, k1=gamma1, source=f"paper gamma = [{gamma0:g}, {gamma1:g}]")
+
+    def has_real_poles(self) -> bool:
+        return self.k1 * self.k1 >= 4.0 * self.k0
+
+
+def z_score(probability: float) -> float:
+    """Two-sided z for probability eta: P(|N(0,1)| <= z) = eta."""
+    return float(norm.ppf(0.5 + 0.5 * probability))
+
+
+def sigma_margin(sigma_acc: float, probability: float, horizon_s: float) -> float:
+    """delta = z_eta sigma T^2 / 2: displacement bound from an acceleration error (module doc)."""
+    return z_score(probability) * sigma_acc * horizon_s * horizon_s / 2.0
+
+
+# --------------------------------------------------------------------- obstacle
+def planar_accel_and_jacobians(
+    vel: np.ndarray, u: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """a(vel, u) = M(vel) u with M = [[vx/v, -vy], [vy/v, vx]] (= g_r(v, yaw) in velocity
+    coordinates: v cos yaw = vx, v sin yaw = vy).
+
+    Returns a (2,), da/dvel (2, 2), M = da/du (2, 2).
+    """
+    vx, vy = float(vel[0]), float(vel[1])
+    v = math.hypot(vx, vy)
+    v = max(v, 1e-6)
+    uv, uy = float(u[0]), float(u[1])
+    m = np.array([[vx / v, -vy], [vy / v, vx]])
+    v3 = v * v * v
+    da_dvel = np.array(
+        [
+            [uv * vy * vy / v3, -uv * vx * vy / v3 - uy],
+            [-uv * vx * vy / v3 + uy, uv * vx * vx / v3],
+        ]
+    )
+    return m @ np.array([uv, uy]), da_dvel, m
+
+
+@dataclass(frozen=True)
+class ObstacleHocbf:
+    """Linearisation of psi_obs at (p, u): psi ~ value + d_p (p' - p) + d_u (u' - u).
+
+    p = [x, y, x_dot, y_dot] (4,), u = [u_v, u_yaw] (2,).
+    """
+
+    h: float
+    h_dot: float
+    value: float
+    d_p: np.ndarray  # (4,)
+    d_u: np.ndarray  # (2,)
+
+
+def obstacle_barrier(pos: np.ndarray, center: np.ndarray, rho: float, margin: float = 0.0) -> float:
+    """h = |r - c|^2 - rho^2 - margin [m^2]; >= 0 is safe (outside)."""
+    d = np.asarray(pos, dtype=float) - center
+    return float(d @ d - rho * rho - margin)
+
+
+def obstacle_hocbf(
+    p: np.ndarray,
+    u: np.ndarray,
+    accel_offset: np.ndarray,
+    center: np.ndarray,
+    rho: float,
+    gains: HocbfGains,
+    margin: float = 0.0,
+) -> ObstacleHocbf:
+    """psi = h_dd + k1 h_d + k0 h for h = |r - c|^2 - rho^2 - margin, with
+    h_d = 2 (r - c).vel, h_dd = 2 |vel|^2 + 2 (r - c).a, a = M(vel) u + accel_offset
+    (accel_offset = GP mean of the planar residual, treated as constant here)."""
+    r, vel = p[:2], p[2:4]
+    d = r - center
+    a0, da_dvel, m = planar_accel_and_jacobians(vel, u)
+    a = a0 + accel_offset
+    h = float(d @ d - rho * rho - margin)
+    h_dot = float(2.0 * d @ vel)
+    h_dd = float(2.0 * vel @ vel + 2.0 * d @ a)
+    value = h_dd + gains.k1 * h_dot + gains.k0 * h
+    d_r = 2.0 * a + 2.0 * gains.k1 * vel + 2.0 * gains.k0 * d
+    d_vel = 4.0 * vel + 2.0 * d @ da_dvel + 2.0 * gains.k1 * d
+    d_u = 2.0 * d @ m
+    return ObstacleHocbf(h=h, h_dot=h_dot, value=value, d_p=np.concatenate([d_r, d_vel]), d_u=d_u)
+
+
+def head_on_alignment(pos: np.ndarray, yaw: float, center: np.ndarray, rho: float) -> float:
+    """Lateral offset of the obstacle centre from the heading line, over rho (signed,
+    > 0 = centre to the left). |value| << 1 with the obstacle ahead is the head-on
+    singularity: L_G L_F h = 2 v [(y - yc) cos yaw - (x - xc) sin yaw] ~ 0 (DESIGN 2 item 3)."""
+    d = np.asarray(center, dtype=float) - pos
+    lateral = -math.sin(yaw) * d[0] + math.cos(yaw) * d[1]
+    return float(lateral / rho)
+
+
+# ------------------------------------------------------------------------- roll
+def roll_barrier(roll: float, roll_max: float, phi_g: float, margin: float = 0.0) -> float:
+    """h_roll = (roll_max + phi_G)^2 - (roll + phi_G)^2 - margin [rad^2]."""
+    return (roll_max + phi_g) ** 2 - (roll + phi_g) ** 2 - margin
+
+
+def roll_rate_barrier(roll_rate: float, roll_rate_max: float) -> float:
+    """h_rate = roll_rate_max^2 - roll_rate^2 [rad^2/s^2]."""
+    return roll_rate_max**2 - roll_rate**2
+
+
+@dataclass(frozen=True)
+class InputInterval:
+    """Admissible yaw-rate input lo <= u_yaw <= hi [rad/s] from the roll barriers, and
+    which barrier set each end (for diagnostics)."""
+
+    lo: float
+    hi: float
+    lo_by: str
+    hi_by: str
+
+    @property
+    def feasible(self) -> bool:
+        return self.lo <= self.hi
+
+
+def roll_input_interval(
+    roll: float,
+    roll_rate: float,
+    drift: float,
+    gain: float,
+    *,
+    roll_max: float,
+    roll_rate_max: float,
+    phi_g: float,
+    gains: HocbfGains,
+    rate_pole: float,
+    roll_margin: float = 0.0,
+) -> InputInterval:
+    """Interval of u_yaw that satisfies both roll CBFs at the current state, for the roll
+    dynamics roll_dd = drift + gain u_yaw (drift = f_roll + GP mean, gain = g_roll > 0).
+
+    Roll angle (relative degree 2), with s = roll + phi_G > 0:
+        h_d = -2 s roll_rate,  h_dd = -2 roll_rate^2 - 2 s roll_dd,
+        h_dd + k1 h_d + k0 h >= 0
+        <=>  2 s gain u <= -2 roll_rate^2 - 2 s drift + k1 h_d + k0 h     (upper bound).
+    Roll rate (relative degree 1): h_d = -2 roll_rate roll_dd >= -p h, so
+        roll_rate > 0: gain u <= p h / (2 roll_rate) - drift  (upper bound),
+        roll_rate < 0: gain u >= p h / (2 roll_rate) - drift  (lower bound).
+    """
+    lo, hi, lo_by, hi_by = -math.inf, math.inf, "", ""
+    if gain <= 1e-9:
+        return InputInterval(lo, hi, lo_by, hi_by)
+    s = roll + phi_g
+    h = roll_barrier(roll, roll_max, phi_g, roll_margin)
+    h_d = -2.0 * s * roll_rate
+    if s > 1e-6:
+        bound = (-2.0 * roll_rate**2 - 2.0 * s * drift + gains.k1 * h_d + gains.k0 * h) / (
+            2.0 * s * gain
+        )
+        if bound < hi:
+            hi, hi_by = bound, "roll"
+    hr = roll_rate_barrier(roll_rate, roll_rate_max)
+    if roll_rate > 1e-9:
+        bound = (rate_pole * hr / (2.0 * roll_rate) - drift) / gain
+        if bound < hi:
+            hi, hi_by = bound, "roll_rate"
+    elif roll_rate < -1e-9:
+        bound = (rate_pole * hr / (2.0 * roll_rate) - drift) / gain
+        if bound > lo:
+            lo, lo_by = bound, "roll_rate"
+    return InputInterval(lo, hi, lo_by, hi_by)

@@ -1,0 +1,507 @@
+"""The paper's Algorithm 1 as one object: planar CBF-MPC -> BEM -> roll law -> safety
+filter -> steering. It never logs: every cycle returns a ``Diagnostics`` value.
+
+Phases (``Diagnostics.phase``):
+* "four-wheel": before the initiation on a four-wheel start. The MPC plans the planar
+  motion; its yaw rate is bounded to half of what would lift the inner wheels
+  (|u_yaw| <= 0.5 g tan(phi_G) / v) and converted to steering at roll = -phi_G.
+* "initiate": from ``initiation.start_s`` a sharp turn (steer = initiation.steer) lifts the
+  truck; the roll barriers filter it like any other input.
+* "balance": once roll >= ``initiation.handover_roll`` (about -25 deg, DESIGN 2b: holding
+  the steer after lift-off rolls the truck over), or from the start on a two-wheel start.
+
+Head-on tie-break (DESIGN 2 item 3): when an obstacle that matters lies within
+``tie_break_width`` x rho of the heading line, the nominal yaw rate gets a bias to the LEFT
+(u_yaw > 0). Left is the safer side for a truck on its right wheels: a left turn is balanced
+by leaning toward the lifted side (roll < 0), away from the rollover side.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from control.barriers import (
+    HocbfGains,
+    head_on_alignment,
+    obstacle_barrier,
+    roll_barrier,
+    roll_input_interval,
+    roll_rate_barrier,
+    sigma_margin,
+)
+from control.bem import bem_gradient, bem_newton
+from control.config import ControllerConfig
+from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
+from control.nominal import roll_drift, roll_gain
+from control.params import TruckParams
+from control.qp import SOLUTION_STATUSES, make_qp_solver
+from control.residual import ResidualModel, ResidualQuery, ZeroResidual
+from control.roll_law import roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
+from twin.interface import Command, Obstacle, TruckState
+
+Phase = Literal["four-wheel", "initiate", "balance"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """Goal point, or a straight line r_d(t) = r0 + v_d t. ``speed`` [m/s] is the cruise
+    speed (for a line: |v_d|)."""
+
+    kind: Literal["goal", "line"]
+    speed: float
+    goal: tuple[float, float] = (0.0, 0.0)
+    origin: tuple[float, float] = (0.0, 0.0)
+    velocity: tuple[float, float] = (0.0, 0.0)
+
+    def point(self, t: float) -> np.ndarray:
+        if self.kind == "goal":
+            return np.array(self.goal)
+        return np.array(self.origin) + t * np.array(self.velocity)
+
+
+@dataclass(frozen=True)
+class InitiationPlan:
+    kind: Literal["none", "sharp-turn", "ramp"] = "none"
+    start_s: float = 0.0
+    steer: float = math.radians(30.0)  # [rad], > 0 = left (lifts the left wheels)
+    handover_roll: float = math.radians(-25.0)  # [rad]
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """One control cycle, for telemetry. Angles in radians, times in ms."""
+
+    phase: Phase
+    u_plan: tuple[float, float]  # MPC-certified [u_v, u_yaw] at step 0
+    u_yaw_roll_law: float  # roll law output before the filter [rad/s]
+    u_yaw_applied: float  # after the roll-barrier filter [rad/s]
+    filter_active: bool
+    filter_infeasible: bool
+    roll_target: float  # BEM roll_e [rad]
+    roll_target_rate: float
+    bem_iterations: int
+    h_obs: tuple[float, ...]  # obstacle barrier at the current state [m^2]
+    h_roll: float
+    h_roll_rate: float
+    psi_obs_min: float  # smallest HOCBF value along the plan
+    slack: float  # sum of slacks used
+    slack_max: float
+    gp_mean: tuple[float, float, float]
+    gp_sigma: tuple[float, float, float]
+    margin_m: float  # sigma margin added to rho [m] (0 for other margin kinds)
+    solver_status: str
+    solver_iterations: int
+    solve_ms: float
+    cycle_ms: float
+    tie_break: bool
+    steer_saturated: bool
+    steer_rate_limited: bool
+    plan: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 4)))
+
+
+def wrap_angle(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class SkiStuntController:
+    """Algorithm 1. Build once per scenario (the QP is built once per horizon and obstacle
+    count); call ``reset`` then ``step`` every ``config.dt``."""
+
+    def __init__(
+        self,
+        params: TruckParams,
+        config: ControllerConfig,
+        obstacles: tuple[Obstacle, ...] = (),
+        residual: ResidualModel | None = None,
+        initiation: InitiationPlan | None = None,
+    ) -> None:
+        self.p = params
+        self.cfg = config
+        self.obstacles = tuple(obstacles) if config.use_cbf else ()
+        self.all_obstacles = tuple(obstacles)
+        self.residual: ResidualModel = (
+            residual if (residual is not None and config.use_gp) else ZeroResidual()
+        )
+        self.initiation = initiation or InitiationPlan()
+        if config.cbf_gains == "paper":
+            self.obs_gains = HocbfGains.paper(*config.paper_gamma)
+            self.roll_gains = HocbfGains.paper(*config.paper_gamma)
+        else:
+            self.obs_gains = HocbfGains.from_poles(*config.obstacle_poles)
+            self.roll_gains = HocbfGains.from_poles(*config.roll_poles)
+        self.shape = mpc_shape(config.horizon, len(self.obstacles))
+        self.solver = make_qp_solver(config.backend, self.shape)
+        self.reset(None)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, state: TruckState | None) -> None:
+        h = self.cfg.horizon
+        self._plan = np.zeros((h, 2))
+        self._have_plan = False
+        self._steer_prev = state.steer if state is not None else 0.0
+        self._steer_cmd_prev = self._steer_prev
+        self._roll_e_prev = 0.0
+        self._bem_offset = 0.0
+        self._phase: Phase = "balance"
+        if state is not None and state.roll <= -self.p.phi_g + math.radians(2.0):
+            self._phase = "four-wheel"
+
+    @property
+    def phase(self) -> Phase:
+        return self._phase
+
+    # ------------------------------------------------------------------ pieces
+    def _update_phase(self, state: TruckState) -> None:
+        if self._phase == "balance":
+            return
+        if state.roll >= self.initiation.handover_roll:
+            self._phase = "balance"
+        elif (
+            self._phase == "four-wheel"
+            and self.initiation.kind == "sharp-turn"
+            and state.t >= self.initiation.start_s - 1e-9
+        ):
+            self._phase = "initiate"
+
+    def _nominal_yaw_rate(
+        self, pos: np.ndarray, yaw: float, speed: float, t: float, ref: Reference, kappa_max: float
+    ) -> float:
+        """Planar nominal yaw rate (Algorithm 1 line 4): pure pursuit of the goal, or of a
+        look-ahead point on the line, u_yaw = v kappa with kappa = 2 sin(alpha) / L
+        (alpha: bearing error, L: distance). If that curvature exceeds kappa_max the goal
+        lies inside the tightest turn the roll band allows: drive straight until it leaves
+        it, instead of circling it forever."""
+        target = np.array(ref.goal) if ref.kind == "goal" else ref.point(t + self.cfg.lookahead_s)
+        d = target - pos
+        dist = max(float(np.hypot(*d)), 1e-6)
+        alpha = wrap_angle(math.atan2(d[1], d[0]) - yaw)
+        if abs(alpha) > math.pi / 2:  # target behind: turn at the limit toward it
+            kappa = math.copysign(kappa_max, alpha)
+        else:
+            kappa = self.cfg.heading_gain * 2.0 * math.sin(alpha) / dist
+            if ref.kind == "goal" and abs(kappa) > kappa_max:
+                kappa = 0.0
+        return speed * float(np.clip(kappa, -kappa_max, kappa_max))
+
+    def _nominal_plan(
+        self, state: TruckState, ref: Reference, speed_cmd: float, u_yaw_lo: float, u_yaw_hi: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Roll the nominal law forward over the horizon: u_nom (H, 2) and the states it
+        reaches, chi_d = [x, y, roll_e, x_dot, y_dot, 0] at steps 1..H (H, 6). The MPC tracks this
+        plan and departs from it only where a barrier requires (a predictive safety filter
+        around the paper's "nominal control considering only planar motion")."""
+        h, dt, cfg = self.cfg.horizon, self.cfg.dt, self.cfg
+        pos = np.array([state.x, state.y], dtype=float)
+        yaw, v = state.yaw, max(state.speed, cfg.min_speed)
+        kappa_max = min(abs(u_yaw_lo), abs(u_yaw_hi)) / v
+        u_nom = np.zeros((h, 2))
+        chi_d = np.zeros((h, 6))
+        for k in range(h):
+            u_v = cfg.speed_gain * (speed_cmd - v)
+            u_yaw = float(
+                np.clip(
+                    self._nominal_yaw_rate(pos, yaw, v, state.t + k * dt, ref, kappa_max),
+                    u_yaw_lo,
+                    u_yaw_hi,
+                )
+            )
+            u_nom[k] = (u_v, u_yaw)
+            heading = np.array([math.cos(yaw + 0.5 * dt * u_yaw), math.sin(yaw + 0.5 * dt * u_yaw)])
+            pos = pos + dt * (v + 0.5 * dt * u_v) * heading
+            yaw += dt * u_yaw
+            v += dt * u_v
+            roll_d = math.atan(-v * u_yaw / self.p.gravity)
+            chi_d[k] = (pos[0], pos[1], roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0)
+        return u_nom, chi_d
+
+    def _speed_command(self, state: TruckState, ref: Reference) -> float:
+        """Cruise speed; on a line the speed also closes the along-track error."""
+        if ref.kind == "goal":
+            return ref.speed
+        vel = np.array(ref.velocity)
+        unit = vel / max(float(np.hypot(*vel)), 1e-9)
+        along = float((ref.point(state.t) - np.array([state.x, state.y])) @ unit)
+        return float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, 1.4 * ref.speed))
+
+    def _tie_break(self, state: TruckState, u_nom: np.ndarray) -> bool:
+        """Bias the nominal yaw rate left when heading at an obstacle centre (module doc)."""
+        cfg = self.cfg
+        pos = np.array([state.x, state.y])
+        heading = np.array([math.cos(state.yaw), math.sin(state.yaw)])
+        hit = False
+        for ob in self.obstacles:
+            c = np.array([ob.x, ob.y])
+            rho = ob.radius + ob.buffer
+            ahead = float((c - pos) @ heading)
+            dist = float(np.hypot(*(c - pos)))
+            if ahead <= 0 or dist > rho + max(4.0 * state.speed, 6.0):
+                continue
+            if abs(head_on_alignment(pos, state.yaw, c, rho)) < cfg.tie_break_width:
+                hit = True
+        if hit:
+            band = self.p.gravity * math.tan(cfg.roll_max) / max(state.speed, cfg.min_speed)
+            u_nom[:, 1] = np.maximum(u_nom[:, 1], cfg.tie_break_fraction * band)
+        return hit
+
+    def _roll_residual(self, state: TruckState, steer: float, steer_rate: float):
+        """(roll) -> (GP roll mean, d mean / d roll) at the current planar state."""
+
+        def f(roll: float) -> tuple[float, float]:
+            q = ResidualQuery.single(
+                state.x_dot, state.y_dot, roll, 0.0, steer, state.speed, steer_rate
+            )
+            pred = self.residual.predict(q, variance=False)
+            return float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
+
+        return f
+
+    def _bem(self, state: TruckState, u_yaw: float, steer: float) -> tuple[float, int]:
+        cfg = self.cfg
+        speed = max(state.speed, cfg.min_speed)
+        res = (
+            self._roll_residual(state, steer, 0.0)
+            if not isinstance(self.residual, ZeroResidual)
+            else None
+        )
+        if cfg.bem_method == "gradient":
+            r = (
+                bem_gradient(self.p, speed, u_yaw, res, alpha=cfg.bem_alpha, eps=cfg.bem_eps)
+                if res
+                else bem_gradient(self.p, speed, u_yaw, alpha=cfg.bem_alpha, eps=cfg.bem_eps)
+            )
+        else:
+            r = bem_newton(self.p, speed, u_yaw, res) if res else bem_newton(self.p, speed, u_yaw)
+        return r.roll_e, r.iterations
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: TruckState, ref: Reference) -> tuple[Command, Diagnostics]:
+        t0 = time.perf_counter()
+        cfg, p = self.cfg, self.p
+        h = cfg.horizon
+        self._update_phase(state)
+        speed_cmd = self._speed_command(state, ref)
+        speed = max(state.speed, cfg.min_speed)
+
+        # GP residual at the current state (mean used along the horizon, DESIGN: f_u is
+        # position-invariant and changes little over H dt <= 0.3 s).
+        steer_rate = (state.steer - self._steer_prev) / cfg.dt
+        q = ResidualQuery.single(
+            state.x_dot,
+            state.y_dot,
+            state.roll,
+            state.roll_rate,
+            state.steer,
+            state.speed,
+            steer_rate,
+        )
+        pred = self.residual.predict(q, variance=True)
+        mu = pred.mean[0]
+        sig = np.sqrt(np.maximum(pred.variance[0], 0.0))
+
+        # Margins (DESIGN 2 item 8)
+        margin_m, h_margin, roll_margin_h, roll_max_eff = 0.0, 0.0, 0.0, cfg.roll_max
+        if cfg.margin == "sigma":
+            margin_m = sigma_margin(
+                float(np.hypot(sig[0], sig[1])), cfg.margin_probability, cfg.margin_time
+            )
+            roll_max_eff = cfg.roll_max - sigma_margin(
+                float(sig[2]), cfg.margin_probability, cfg.margin_time
+            )
+        elif cfg.margin == "paper":
+            h_margin = float(sig[0] ** 2 + sig[1] ** 2)
+            roll_margin_h = float(sig[2] ** 2)
+
+        # Planar plan (Algorithm 1 lines 4-5)
+        if self._phase == "balance":
+            band = (cfg.roll_min, cfg.roll_max)
+        else:
+            lim = math.atan(0.5 * math.tan(p.phi_g))
+            band = (-lim, lim)
+        # BEM band: roll_min <= atan(-v u / g) <= roll_max
+        u_lo, u_hi = -p.gravity * math.tan(band[1]) / speed, -p.gravity * math.tan(band[0]) / speed
+        u_nom, chi_d = self._nominal_plan(state, ref, speed_cmd, u_lo, u_hi)
+        tie = self._tie_break(state, u_nom)
+        if self._have_plan:
+            u_bar = np.vstack([self._plan[1:], self._plan[-1:]])
+            u_bar[:, 0] = u_nom[:, 0]
+        else:
+            u_bar = u_nom.copy()
+        s0 = np.array([state.x, state.y, state.x_dot, state.y_dot, state.roll, state.roll_rate])
+        if math.hypot(state.x_dot, state.y_dot) < 1e-3:
+            s0[2:4] = speed * np.array([math.cos(state.yaw), math.sin(state.yaw)])
+        balance = self._phase == "balance"
+        gains_now = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)
+        k1 = p.mass * p.gravity * p.l_g / p.roll_inertia
+        k2 = p.mass * p.l_g / p.roll_inertia
+        roll_model = RollLoopModel(
+            kp=gains_now.kp,
+            kd=gains_now.kd,
+            k_gravity=k1,
+            k_steer=k2,
+            gravity=p.gravity,
+            roll_mu=float(mu[2]),
+            roll_e_offset=self._bem_offset,
+        )
+        if not balance:  # four wheels: no roll loop; predict the plan's yaw rate directly
+            s0[4:] = 0.0
+            roll_model = RollLoopModel(
+                kp=400.0, kd=40.0, k_gravity=0.0, k_steer=1.0, gravity=p.gravity
+            )
+        mpc_obs = tuple(
+            MpcObstacle(ob.x, ob.y, ob.radius + ob.buffer + margin_m, h_margin)
+            for ob in self.obstacles
+        )
+        problem = MpcProblem(
+            dt=cfg.dt,
+            s0=s0,
+            u_bar=u_bar,
+            u_nom=u_nom,
+            ref=chi_d,
+            accel_offset=np.tile(mu[:2], (h, 1)),
+            roll_model=roll_model,
+            obstacles=mpc_obs,
+            gains=self.obs_gains,
+            w_state=np.array(cfg.w_state),
+            w_input=np.array(cfg.w_input),
+            slack_weight=cfg.slack_weight,
+            roll_band=band,
+            speed_band=cfg.speed_band,
+            u_yaw_prev=float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]),
+            u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
+        )
+        data, lin = build_mpc_qp(problem)
+        result = self.solver.solve(data)
+        n_u = 2 * h
+        if result.status in SOLUTION_STATUSES:
+            plan = result.z[:n_u].reshape(h, 2)
+            slacks = result.z[n_u:]
+            self._plan, self._have_plan = plan.copy(), True
+        else:  # keep the shifted previous plan; the filter below still guards the roll
+            plan = u_bar
+            slacks = np.zeros(len(self.obstacles) * h)
+        u_plan = plan[0]
+
+        # BEM from the plan (line 6) and its rates along the plan
+        steer_plan = steer_for_yaw_rate(
+            p,
+            u_plan[1],
+            speed,
+            state.roll,
+            self._steer_cmd_prev,
+            steer_max=cfg.steer_max,
+            steer_rate_max=math.inf,
+            dt=cfg.dt,
+            min_speed=cfg.min_speed,
+        ).steer
+        roll_e, bem_it = self._bem(state, float(u_plan[1]), steer_plan)
+        offset = roll_e - math.atan(-speed * u_plan[1] / p.gravity)
+        self._bem_offset = offset
+        bem_plan = [math.atan(-speed * u[1] / p.gravity) + offset for u in plan]
+        roll_e_dot = (bem_plan[1] - bem_plan[0]) / cfg.dt if h >= 2 else 0.0
+        roll_e_dd = (bem_plan[2] - 2 * bem_plan[1] + bem_plan[0]) / cfg.dt**2 if h >= 3 else 0.0
+        roll_e_dot = float(np.clip(roll_e_dot, -cfg.roll_rate_max, cfg.roll_rate_max))
+        roll_e_dd = float(np.clip(roll_e_dd, -cfg.bem_accel_max, cfg.bem_accel_max))
+
+        # Roll law (line 7), or the planar plan / sharp turn before the balance phase
+        gains = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)
+        if self._phase == "balance":
+            u_roll = roll_law_yaw_rate(
+                p,
+                state.roll,
+                state.roll_rate,
+                state.speed,
+                roll_e,
+                roll_e_dot,
+                roll_e_dd,
+                gains,
+                float(mu[2]),
+                cfg.min_speed,
+            )
+        elif self._phase == "initiate":
+            u_roll = (
+                speed
+                * math.tan(self.initiation.steer)
+                / (p.wheelbase * math.cos(state.roll + p.phi_g))
+            )
+        else:
+            u_roll = float(u_plan[1])
+
+        # Final check of the roll barriers on the input actually applied (DESIGN 2 item 9)
+        filter_active, infeasible = False, False
+        u_applied = u_roll
+        if cfg.use_roll_cbf and self._phase != "four-wheel":
+            drift = roll_drift(p, state.roll) + float(mu[2])
+            gain = roll_gain(p, state.roll, speed)
+            iv = roll_input_interval(
+                state.roll,
+                state.roll_rate,
+                drift,
+                gain,
+                roll_max=roll_max_eff,
+                roll_rate_max=cfg.roll_rate_max,
+                phi_g=p.phi_g,
+                gains=self.roll_gains,
+                rate_pole=cfg.roll_rate_pole,
+                roll_margin=roll_margin_h,
+            )
+            if iv.feasible:
+                u_applied = min(max(u_roll, iv.lo), iv.hi)
+            else:  # the roll-angle barrier wins: it is the one that prevents the rollover
+                infeasible = True
+                u_applied = iv.hi if iv.hi_by == "roll" else 0.5 * (iv.lo + iv.hi)
+            filter_active = u_applied != u_roll
+
+        steer = steer_for_yaw_rate(
+            p,
+            u_applied,
+            speed,
+            state.roll,
+            self._steer_cmd_prev,
+            steer_max=cfg.steer_max,
+            steer_rate_max=cfg.steer_rate_max,
+            dt=cfg.dt,
+            min_speed=cfg.min_speed,
+        )
+        self._steer_prev = state.steer
+        self._steer_cmd_prev = steer.steer
+        self._roll_e_prev = bem_plan[0] if self._phase == "balance" else 0.0
+
+        pos = np.array([state.x, state.y])
+        h_obs = tuple(
+            obstacle_barrier(pos, np.array([o.x, o.y]), o.radius + o.buffer)
+            for o in self.all_obstacles
+        )
+        diag = Diagnostics(
+            phase=self._phase,
+            u_plan=(float(u_plan[0]), float(u_plan[1])),
+            u_yaw_roll_law=float(u_roll),
+            u_yaw_applied=float(u_applied),
+            filter_active=bool(filter_active),
+            filter_infeasible=infeasible,
+            roll_target=float(roll_e),
+            roll_target_rate=roll_e_dot,
+            bem_iterations=bem_it,
+            h_obs=h_obs,
+            h_roll=roll_barrier(state.roll, cfg.roll_max, p.phi_g),
+            h_roll_rate=roll_rate_barrier(state.roll_rate, cfg.roll_rate_max),
+            psi_obs_min=float(lin.psi_bar.min()) if lin.psi_bar.size else math.inf,
+            slack=float(np.sum(slacks)),
+            slack_max=float(np.max(slacks)) if slacks.size else 0.0,
+            gp_mean=(float(mu[0]), float(mu[1]), float(mu[2])),
+            gp_sigma=(float(sig[0]), float(sig[1]), float(sig[2])),
+            margin_m=margin_m,
+            solver_status=result.status,
+            solver_iterations=int(result.iterations),
+            solve_ms=float(result.solve_ms),
+            cycle_ms=(time.perf_counter() - t0) * 1e3,
+            tie_break=tie,
+            steer_saturated=steer.saturated,
+            steer_rate_limited=steer.rate_limited,
+            plan=lin.s_bar,
+        )
+        return Command(speed=speed_cmd, steer=steer.steer), diag

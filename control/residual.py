@@ -1,0 +1,76 @@
+"""What the controller needs from a learned residual model, without knowing GPs.
+
+A ``ResidualModel`` predicts the residual accelerations f_mu = [x_dd, y_dd, roll_dd]
+(measured minus nominal, [m/s^2, m/s^2, rad/s^2]) for a batch of queries given as the
+physical quantities the features are built from; ``learning.controller_adapter`` turns a
+trained GP into one. ``ZeroResidual`` is the no-GP case.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ResidualQuery:
+    """n query points; every field has shape (n,). SI units, radians."""
+
+    x_dot: np.ndarray
+    y_dot: np.ndarray
+    roll: np.ndarray
+    roll_rate: np.ndarray
+    steer: np.ndarray
+    speed: np.ndarray
+    steer_rate: np.ndarray
+
+    @staticmethod
+    def single(
+        x_dot: float,
+        y_dot: float,
+        roll: float,
+        roll_rate: float,
+        steer: float,
+        speed: float,
+        steer_rate: float,
+    ) -> ResidualQuery:
+        a = np.array
+        return ResidualQuery(
+            a([x_dot]),
+            a([y_dot]),
+            a([roll]),
+            a([roll_rate]),
+            a([steer]),
+            a([speed]),
+            a([steer_rate]),
+        )
+
+    def __len__(self) -> int:
+        return int(self.roll.shape[0])
+
+
+@dataclass(frozen=True)
+class ResidualPrediction:
+    """mean, variance (latent, no noise) and d mean / d roll, each shape (n, 3)."""
+
+    mean: np.ndarray
+    variance: np.ndarray
+    dmean_droll: np.ndarray
+
+
+class ResidualModel(Protocol):
+    name: str
+
+    def predict(self, query: ResidualQuery, *, variance: bool = True) -> ResidualPrediction: ...
+
+
+class ZeroResidual:
+    """No learned correction: f_mu = 0 with zero variance."""
+
+    name = "none"
+
+    def predict(self, query: ResidualQuery, *, variance: bool = True) -> ResidualPrediction:
+        z = np.zeros((len(query), 3))
+        return ResidualPrediction(z, z.copy(), z.copy())

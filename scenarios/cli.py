@@ -1,0 +1,371 @@
+"""The ``skistunt`` command line (console script ``skistunt = scenarios.cli:main``).
+
+Subcommands::
+
+    skistunt list
+    skistunt run SCENARIO|FILE.toml [--plant analytic|twin] [--set KEY=VALUE ...]
+                 [--seed N] [--out DIR] [--rerun save|spawn|off] [--no-cbf]
+                 [--no-gp | --gp FILE] [--quiet]
+    skistunt sweep SCENARIO|FILE.toml [--horizons 1,5,10,15] [--speeds 2,3,4,5]
+                 [--seeds N] [--seed BASE] [--plant ...] [--out DIR] [--set ...] [--jobs N]
+                 [--no-cbf] [--no-gp | --gp FILE] [--rerun ...] [--no-plots] [--quiet]
+    skistunt bench [--json] [--cycles N]                  (scenarios.bench.main(args))
+    skistunt collect|train|evaluate [ARGS ...]            (scenarios.learning_cli.<cmd>(argv))
+
+Exit codes: 0 success; 1 ran but failed a safety or success criterion; 2 bad input
+(one line ``skistunt: error: ...`` on stderr, no traceback); 130 interrupted (the
+runner has written what it had).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import importlib
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from scenarios.spec import ScenarioError, load_scenario
+
+PROG = "skistunt"
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class UsageError(Exception):
+    """Bad command-line input found after parsing (exit 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so ``main`` returns codes (and tests can
+    call it) and every bad-input message is one line."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        raise UsageError(message)
+
+
+def _bad_input_types() -> tuple[type[BaseException], ...]:
+    """Exception types that mean bad input. Only these (and not any ValueError) become
+    exit 2: a ValueError from a bug should show its traceback."""
+    types: list[type[BaseException]] = [
+        ScenarioError,
+        UsageError,
+        FileNotFoundError,
+        IsADirectoryError,
+        NotADirectoryError,
+    ]
+    with contextlib.suppress(Exception):
+        from twin.interface import PlantConfigError
+
+        types.append(PlantConfigError)
+    with contextlib.suppress(Exception):
+        from learning.io import LearningFileError  # type: ignore[import-not-found]
+
+        types.append(LearningFileError)
+    return tuple(types)
+
+
+def _error_line(exc: BaseException) -> str:
+    if isinstance(exc, FileNotFoundError | IsADirectoryError | NotADirectoryError) and (
+        exc.filename
+    ):
+        msg = f"{exc.filename}: {exc.strerror or exc}"
+    else:
+        msg = str(exc) or type(exc).__name__
+    return f"{PROG}: error: {' '.join(msg.split())}"
+
+
+def _lazy(module: str, what: str) -> Any:
+    """Import a module the lead provides; a missing one is a clear one-line error."""
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name == module:
+            raise UsageError(f"{what} is not available ({module} is missing)") from None
+        raise
+
+
+# --------------------------------------------------------------------------- parser
+
+
+def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
+    p.add_argument(
+        "--plant",
+        choices=("analytic", "twin"),
+        default=None,
+        help="plant to run on (default: the scenario file's)",
+    )
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key, e.g. controller.horizon=10 (repeatable)",
+    )
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output directory")
+    p.add_argument(
+        "--rerun",
+        choices=("save", "spawn", "off"),
+        default="off" if sweep or os.environ.get("RERUN") == "off" else "save",
+        help="Rerun recording: save recording.rrd, spawn a viewer, or off",
+    )
+    p.add_argument(
+        "--no-cbf", action="store_true", help="turn off every barrier (obstacle and roll)"
+    )
+    gp = p.add_mutually_exclusive_group()
+    gp.add_argument("--no-gp", action="store_true", help="nominal model only, no GP residual")
+    gp.add_argument("--gp", type=Path, default=None, metavar="FILE", help="GP model file to use")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Ski-stunt RC truck: digital twin and safe control")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("list", help="list the built-in scenarios")
+
+    run = sub.add_parser("run", help="run one scenario")
+    run.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    _add_run_options(run, sweep=False)
+
+    sw = sub.add_parser("sweep", help="sweep horizons, speeds and seeds (Table II)")
+    sw.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    sw.add_argument("--horizons", default=None, metavar="H,...", help="e.g. 1,5,10,15")
+    sw.add_argument("--speeds", default=None, metavar="V,...", help="speeds [m/s], e.g. 2,3,4,5")
+    sw.add_argument("--seeds", type=int, default=1, metavar="N", help="Monte-Carlo seeds per case")
+    sw.add_argument("--seed", type=int, default=0, metavar="BASE", help="first seed (default 0)")
+    sw.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel worker processes")
+    sw.add_argument("--no-plots", action="store_true", help="skip the overlay plots")
+    _add_run_options(sw, sweep=True)
+
+    bench = sub.add_parser("bench", help="time the controller per control cycle")
+    bench.add_argument("--json", action="store_true", help="machine-readable output")
+    bench.add_argument("--cycles", type=int, default=None, metavar="N", help="cycles to time")
+    bench.add_argument("--horizons", default=None, metavar="H,...", help="e.g. 1,5,10,15")
+
+    for name, text in (
+        ("collect", "collect excitation data on a plant"),
+        ("train", "fit the GP residual model"),
+        ("evaluate", "evaluate a GP model on held-out data"),
+    ):
+        # The lead's learning CLI parses its own options: pass everything through.
+        p = sub.add_parser(name, help=text, add_help=False)
+        p.add_argument("args", nargs=argparse.REMAINDER)
+    return parser
+
+
+# --------------------------------------------------------------------------- commands
+
+
+def _cmd_list(_args: argparse.Namespace) -> int:
+    from scenarios.registry import list_scenarios
+
+    items = list_scenarios()
+    width = max((len(n) for n, _ in items), default=0)
+    for name, desc in items:
+        print(f"{name:<{width}}  {desc}")
+    return EXIT_OK
+
+
+def _overrides(args: argparse.Namespace) -> list[str]:
+    extra = [f"plant={args.plant}"] if args.plant else []
+    return [*args.overrides, *extra]
+
+
+def _check_gp(args: argparse.Namespace) -> None:
+    if args.gp is not None and not args.gp.is_file():
+        raise UsageError(f"--gp {args.gp}: no such file")
+
+
+def default_out_dir(scenario: str, plant: str, seed: int, kind: str = "") -> Path:
+    """``runs/<scenario>-<plant>-<YYYYmmdd-HHMMSS>-s<seed>`` (``kind`` prefixes, e.g. sweep)."""
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    prefix = f"{kind}-" if kind else ""
+    return Path("runs") / f"{prefix}{scenario}-{plant}-{stamp}-s{seed}"
+
+
+def _num(v: Any, spec: str) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, int | float):
+        return format(v, spec)
+    return str(v)
+
+
+SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
+    ("success", "success", ""),
+    ("reached_goal", "reached goal", ""),
+    ("tracked_reference", "tracked reference", ""),
+    ("collided", "collided", ""),
+    ("rolled_over", "rolled over", ""),
+    ("min_clearance_m", "min clearance [m]", ".3f"),
+    ("min_h", "min obstacle h [m^2]", ".3f"),
+    ("max_abs_roll_deg", "max |roll|, two wheels [deg]", ".2f"),
+    ("max_roll_rate_deg_s", "max |roll rate| [deg/s]", ".1f"),
+    ("max_abs_curvature", "max |curvature| [1/m]", ".3f"),
+    ("tracking_rms_m", "tracking rms [m]", ".3f"),
+    ("two_wheel_s", "on two wheels [s]", ".2f"),
+    ("training_wheel_s", "on training wheel [s]", ".2f"),
+    ("slack_cycles", "cycles using slack", "d"),
+    ("cycle_ms_median", "cycle median [ms]", ".2f"),
+    ("cycle_ms_p95", "cycle p95 [ms]", ".2f"),
+    ("sim_s", "simulated [s]", ".2f"),
+    ("wall_s", "wall clock [s]", ".2f"),
+)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """A short two-column table of the key metrics (keys absent or null are skipped
+    when they do not apply, e.g. tracking for goal scenarios)."""
+    head = (
+        f"{summary.get('scenario')} on {summary.get('plant')}, seed {summary.get('seed')}, "
+        f"H = {summary.get('horizon')}, v = {summary.get('speed_mps')} m/s, "
+        f"CBF {'on' if summary.get('cbf') else 'off'}, GP {'on' if summary.get('gp') else 'off'}"
+    )
+    lines = [head]
+    for key, label, spec in SUMMARY_ROWS:
+        if key not in summary or (
+            summary[key] is None and key in ("reached_goal", "tracked_reference", "tracking_rms_m")
+        ):
+            continue
+        lines.append(f"  {label:<30} {_num(summary[key], spec)}")
+    if summary.get("error"):
+        lines.append(f"  {'error':<30} {summary['error']}")
+    if summary.get("interrupted"):
+        lines.append(f"  {'interrupted':<30} yes")
+    return "\n".join(lines)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    spec = load_scenario(args.scenario, _overrides(args))
+    _check_gp(args)
+    runner = _lazy("scenarios.runner", "the scenario runner")
+    out_dir = args.out or default_out_dir(spec.name, spec.plant, args.seed)
+    options = runner.RunOptions(
+        plant=spec.plant,
+        seed=args.seed,
+        out_dir=Path(out_dir),
+        rerun=args.rerun,
+        use_cbf=not args.no_cbf,
+        use_gp=not args.no_gp,
+        gp_path=args.gp,
+        progress=not args.quiet,
+    )
+    try:
+        record = runner.run_scenario(spec, options)
+    except KeyboardInterrupt:
+        # The runner writes its partial record before re-raising.
+        print(f"{PROG}: interrupted; partial results in {out_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(format_summary(dict(record.summary)))
+    print(f"results: {record.out_dir}")
+    return EXIT_OK if record.success else EXIT_FAILED
+
+
+def _parse_list(text: str | None, kind: type, flag: str) -> list[Any] | None:
+    if text is None:
+        return None
+    try:
+        values = [kind(x) for x in text.replace(" ", "").split(",") if x]
+    except ValueError:
+        raise UsageError(f"{flag} {text!r}: expected a comma-separated list of numbers") from None
+    if not values:
+        raise UsageError(f"{flag} {text!r}: empty list")
+    return values
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from scenarios.sweep import sweep
+
+    spec = load_scenario(args.scenario, _overrides(args))
+    _check_gp(args)
+    horizons = _parse_list(args.horizons, int, "--horizons")
+    speeds = _parse_list(args.speeds, float, "--speeds")
+    if horizons and min(horizons) < 1:
+        raise UsageError(f"--horizons: every horizon must be >= 1, got {min(horizons)}")
+    if speeds and min(speeds) <= 0:
+        raise UsageError(f"--speeds: every speed must be > 0, got {min(speeds)}")
+    if args.seeds < 1:
+        raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
+    if args.jobs < 1:
+        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    out_dir = args.out or default_out_dir(spec.name, spec.plant, args.seed, kind="sweep")
+    try:
+        result = sweep(
+            spec,
+            horizons=horizons,
+            speeds=speeds,
+            seeds=list(range(args.seed, args.seed + args.seeds)),
+            plant=spec.plant,
+            out_dir=out_dir,
+            jobs=args.jobs,
+            use_cbf=not args.no_cbf,
+            use_gp=not args.no_gp,
+            gp_path=args.gp,
+            rerun=args.rerun,
+            progress=not args.quiet,
+            plots=not args.no_plots,
+        )
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; partial sweep table in {out_dir}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(result.markdown, end="")
+    print(f"results: {result.md_path.parent} (sweep.md, sweep.csv, sweep.json)")
+    return EXIT_OK if result.all_succeeded else EXIT_FAILED
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    bench = _lazy("scenarios.bench", "the benchmark")
+    return int(bench.main(args))
+
+
+def _cmd_learning(args: argparse.Namespace) -> int:
+    mod = _lazy("scenarios.learning_cli", f"'{PROG} {args.command}'")
+    fn = getattr(mod, args.command, None)
+    if fn is None:
+        raise UsageError(f"'{PROG} {args.command}' is not available yet")
+    return int(fn(list(args.args)))
+
+
+LEARNING_COMMANDS = ("collect", "train", "evaluate")
+COMMANDS = {
+    "list": _cmd_list,
+    "run": _cmd_run,
+    "sweep": _cmd_sweep,
+    "bench": _cmd_bench,
+    "collect": _cmd_learning,
+    "train": _cmd_learning,
+    "evaluate": _cmd_learning,
+}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code (the console script passes it to sys.exit)."""
+    bad_input = _bad_input_types()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv and argv[0] in LEARNING_COMMANDS:
+            # Passed through untouched: argparse.REMAINDER cannot start with an option.
+            return _cmd_learning(argparse.Namespace(command=argv[0], args=argv[1:]))
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as exc:  # --help: argparse prints and exits
+            return int(exc.code or 0)
+        return COMMANDS[args.command](args)
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except bad_input as exc:
+        print(_error_line(exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

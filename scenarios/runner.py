@@ -1,0 +1,237 @@
+"""Wire a scenario together: plant + controller (+ residual model), run the loop, record.
+
+The one place where twin/ and control/ meet. Every control period:
+    state = plant state -> controller.step(state, reference) -> plant.apply(cmd); plant.advance(dt)
+and one telemetry row is appended. The run ends at the duration, when the goal is
+reached, on a rollover, on divergence (``PlantDivergedError``) or on Ctrl-C; in every case
+the files written so far are a valid record (summary.json says ``interrupted``/``error``).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from control.controller import Diagnostics, SkiStuntController
+from control.params import TruckParams
+from control.residual import ResidualModel
+from scenarios import metrics, plots, results
+from scenarios.spec import (
+    ScenarioSpec,
+    controller_config,
+    controller_reference,
+    initiation_plan,
+    obstacles,
+    ramp,
+    start_pose,
+)
+from twin.interface import Command, Plant, PlantDivergedError, TruckState
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    plant: str
+    seed: int
+    out_dir: Path
+    rerun: str = "off"
+    use_cbf: bool = True
+    use_gp: bool = True
+    gp_path: Path | None = None
+    progress: bool = False
+    plots: bool = True
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    summary: dict[str, Any]
+    out_dir: Path
+    success: bool
+    trajectory: dict[str, np.ndarray]
+
+
+def make_plant(spec: ScenarioSpec, plant_name: str) -> Plant:
+    """Plant from the spec (the twin is imported only when asked for: it needs MuJoCo)."""
+    obs = obstacles(spec)
+    if plant_name == "analytic":
+        from twin.analytic import AnalyticPlant, AnalyticPlantConfig
+
+        cfg = AnalyticPlantConfig(
+            training_wheel=spec.analytic.training_wheel, unmodeled=spec.analytic.unmodeled
+        )
+        return AnalyticPlant(cfg, obs)
+    from twin.mujoco_twin import TruckTwin, TwinConfig
+
+    tw = spec.twin
+    kwargs: dict[str, Any] = {"randomize": tw.randomize, "mass_scale": tw.mass_scale}
+    for key in ("friction", "servo_delay_s", "sensor_noise"):
+        if getattr(tw, key) is not None:
+            kwargs[key] = getattr(tw, key)
+    r = ramp(spec)
+    return TruckTwin(TwinConfig(**kwargs), obstacles=obs, ramps=[r] if r else [])
+
+
+def nominal_params(plant_name: str) -> TruckParams:
+    """The controller's nominal model: the paper's J_t = 1 against the analytic plant (its
+    own mismatch), Table I (J_t = 1.35) against the twin (DESIGN 2 item 7)."""
+    return TruckParams.paper_nominal() if plant_name == "analytic" else TruckParams.paper_table1()
+
+
+def load_residual(plant_name: str, options: RunOptions) -> ResidualModel | None:
+    if not options.use_gp:
+        return None
+    from learning.default_gp import residual_for_plant
+
+    return residual_for_plant(plant_name, options.gp_path)
+
+
+def _row(
+    state: TruckState, cmd: Command, diag: Diagnostics, flags: Any, ref_xy: np.ndarray
+) -> dict[str, float]:
+    h_obs = diag.h_obs
+    row: dict[str, float] = {
+        "t": state.t,
+        "x": state.x,
+        "y": state.y,
+        "yaw": state.yaw,
+        "roll": state.roll,
+        "roll_rate": state.roll_rate,
+        "speed": state.speed,
+        "steer": state.steer,
+        "yaw_rate": state.yaw_rate,
+        "cmd_speed": cmd.speed,
+        "cmd_steer": cmd.steer,
+        "roll_target": diag.roll_target,
+        "u_yaw_plan": diag.u_plan[1],
+        "u_yaw_roll_law": diag.u_yaw_roll_law,
+        "u_yaw_applied": diag.u_yaw_applied,
+        "h_obs_min": min(h_obs) if h_obs else math.inf,
+        "h_roll": diag.h_roll,
+        "h_roll_rate": diag.h_roll_rate,
+        "psi_obs_min": diag.psi_obs_min,
+        "slack_sum": diag.slack,
+        "slack_max": diag.slack_max,
+        "solve_ms": diag.solve_ms,
+        "cycle_ms": diag.cycle_ms,
+        "gp_mean_x": diag.gp_mean[0],
+        "gp_mean_y": diag.gp_mean[1],
+        "gp_mean_roll": diag.gp_mean[2],
+        "gp_sigma_x": diag.gp_sigma[0],
+        "gp_sigma_y": diag.gp_sigma[1],
+        "gp_sigma_roll": diag.gp_sigma[2],
+        "margin_m": diag.margin_m,
+        "solver_iterations": diag.solver_iterations,
+        "two_wheel": flags.two_wheel,
+        "training_wheel": flags.training_wheel,
+        "collided": flags.collided,
+        "rolled_over": flags.rolled_over,
+        "filter_active": diag.filter_active,
+        "filter_infeasible": diag.filter_infeasible,
+        "tie_break": diag.tie_break,
+        "steer_saturated": diag.steer_saturated,
+        "phase_balance": diag.phase == "balance",
+        "solver_ok": diag.solver_status in ("solved", "almost_solved"),
+        "ref_x": float(ref_xy[0]),
+        "ref_y": float(ref_xy[1]),
+    }
+    for i, h in enumerate(h_obs):
+        row[f"h_obs_{i}"] = h
+    return row
+
+
+def _columns(rows: list[dict[str, float]]) -> dict[str, np.ndarray]:
+    if not rows:
+        return {}
+    out: dict[str, np.ndarray] = {}
+    for key in rows[0]:
+        vals = [r[key] for r in rows]
+        out[key] = np.asarray(vals, dtype=bool if isinstance(vals[0], bool) else float)
+    return out
+
+
+def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
+    """Run one scenario; always writes summary.json, trajectory and events into out_dir."""
+    out_dir = Path(options.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    use_gp = options.use_gp
+    cfg = controller_config(spec, use_cbf=options.use_cbf, use_gp=use_gp)
+    plant = make_plant(spec, options.plant)
+    residual = load_residual(options.plant, options)
+    ctl = SkiStuntController(
+        nominal_params(options.plant), cfg, obstacles(spec), residual, initiation_plan(spec)
+    )
+    ref = controller_reference(spec)
+    state = plant.reset(start_pose(spec), seed=options.seed)
+    ctl.reset(state)
+    rows: list[dict[str, float]] = []
+    events: list[dict[str, Any]] = []
+    interrupted, error = False, None
+    goal_tol = spec.goal.tolerance_m if spec.goal is not None else None
+    n_steps = round(spec.duration_s / cfg.dt)
+    wall0 = time.perf_counter()
+    next_report = 1.0
+    try:
+        for _ in range(n_steps):
+            cmd, diag = ctl.step(state, ref)
+            plant.apply(cmd)
+            state = plant.advance(cfg.dt)
+            flags = plant.flags()
+            for ev in plant.drain_events():
+                events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
+            if diag.slack > 1e-6 and (not rows or rows[-1]["slack_sum"] <= 1e-6):
+                events.append({"t": state.t, "kind": "slack-used", "detail": f"{diag.slack:.3g}"})
+            rows.append(_row(state, cmd, diag, flags, ref.point(state.t)))
+            if options.progress and state.t >= next_report:
+                next_report += 1.0
+                print(
+                    f"\r  t = {state.t:5.1f} / {spec.duration_s:g} s",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
+            if flags.rolled_over:
+                break
+            if (
+                goal_tol is not None
+                and math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) <= goal_tol
+            ):
+                break
+    except KeyboardInterrupt:
+        interrupted, error = True, "interrupted by the user (Ctrl-C)"
+    except PlantDivergedError as exc:
+        interrupted, error = True, f"simulation diverged: {exc}"
+    finally:
+        if options.progress:
+            print("", file=sys.stderr)
+        trajectory = _columns(rows)
+        summary = metrics.summarize(
+            spec,
+            trajectory,
+            events,
+            plant=options.plant,
+            seed=options.seed,
+            cbf=options.use_cbf,
+            gp=(residual.name if residual is not None else "none"),
+            wall_s=time.perf_counter() - wall0,
+            interrupted=interrupted,
+            error=error,
+        )
+        summary["cbf_gains"] = ctl.obs_gains.source
+        summary["margin"] = cfg.margin
+        summary["kp"], summary["kd"] = cfg.kp, cfg.kd
+        results.write_run(out_dir, summary, trajectory, events, spec)
+        if options.plots and rows:
+            plots.plot_run(out_dir, spec, trajectory)
+    if interrupted and error and error.startswith("interrupted"):
+        raise KeyboardInterrupt
+    return RunRecord(
+        summary=summary,
+        out_dir=out_dir,
+        success=bool(summary.get("success")),
+        trajectory=trajectory,
+    )

@@ -1,0 +1,935 @@
+"""Scenario files: the TOML schema as frozen, typed dataclasses, loading and validation.
+
+A scenario file is TOML in SI units with angles in degrees (the code uses radians; the
+conversion happens here and nowhere else). Schema (``*`` = required)::
+
+    name*        str    [A-Za-z0-9_.-]+, used in run directory names
+    description  str    one line, shown by ``skistunt list``                 (default "")
+    plant        str    "analytic" | "twin"; ``--plant`` overrides it        (default "analytic")
+    duration_s*  float  simulated time [s], > 0
+
+    [vehicle]    speed_mps*         float  cruise speed set-point [m/s], > 0
+    [start]      x, y               float  rear contact point C2 [m]                   (0, 0)
+                 yaw_deg            float  heading [deg]                                (0)
+                 mode               str    "two-wheel" | "four-wheel"          ("two-wheel")
+                 roll_deg           float  roll from the balanced pose [deg], |.| <= 45;
+                                           counts in two-wheel mode only            (0)
+                 roll_rate_deg_s    float  [deg/s], two-wheel mode only             (0)
+                 speed_mps          float  initial speed [m/s], >= 0       (vehicle.speed_mps)
+    [goal]       x*, y*             float  goal point [m]
+                 tolerance_m        float  reached when |r - goal| <= this [m], > 0    (0.5)
+    [reference]  kind               str    "line": r_d(t) = (x0 + vx t, y0 + vy t)   ("line")
+                 vx*, vy*           float  [m/s]
+                 x0, y0             float  [m]                                          (0, 0)
+                 tolerance_m        float  tracked when the final |r - r_d| <= this [m] (1.0)
+    [[obstacles]] x*, y*            float  centre [m]
+                 radius*            float  R [m], > 0
+                 buffer             float  the paper's R_eps [m], >= 0                  (0)
+    [controller] horizon            int    MPC horizon H, >= 1                            (5)
+                 <field>            any other ``control.config.ControllerConfig`` field by
+                                    name, type-checked; radian fields are given in degrees:
+                                    steer_max_deg, steer_rate_max_deg_s,
+                                    plan_roll_rate_max_deg_s
+    [safety]     roll_max_deg       float  upper roll bound [deg], in (0, 45]            (10)
+                 roll_min_deg       float  lower roll bound [deg], in [-45, roll_max)   (-10)
+                 roll_rate_max_deg_s float |roll rate| bound [deg/s], > 0                (50)
+                 roll_cbf           bool   roll and roll-rate barriers on             (true)
+    [initiation] kind               str    "none" | "sharp-turn" | "ramp"           ("none")
+                 start_s            float  when the initiation starts [s], in [0, duration)  (0)
+                 steer_deg          float  sharp-turn steer [deg], 0 < |.| <= 45, + = left (30)
+                 handover_roll_deg  float  balance control takes over above this roll [deg],
+                                           in (-90, 0]                                  (-25)
+                 timeout_s          float  give up if not on two wheels after this [s], > 0 (3)
+                 ramp_distance_m    float  ramp foot ahead of the start along yaw [m], >= 0 (1.5)
+                 ramp_length_m      float  > 0                                          (0.8)
+                 ramp_width_m       float  > 0                                          (0.3)
+                 ramp_height_m      float  > 0                                         (0.15)
+                 ramp_lateral_offset_m float ramp centre left of C2's path [m]          (0.5)
+    [analytic]   training_wheel     bool   the analytic plant's outrigger at +5 deg   (true)
+                 unmodeled          bool   add the paper's f_u terms                   (true)
+    [twin]       randomize          bool   domain randomisation per seed             (false)
+                 friction           float  tyre friction coefficient, > 0   (model default)
+                 mass_scale         float  chassis mass multiplier, > 0                  (1)
+                 servo_delay_s      float  steering servo delay [s], >= 0   (model default)
+                 sensor_noise       float  multiplier of the twin's sensor noise, >= 0
+                                                                             (twin default)
+
+Exactly one of ``[goal]`` and ``[reference]``. Every error is a :class:`ScenarioError` with
+one line naming the key, e.g. ``scenario.toml: obstacles[0].radius must be > 0, got -1.0``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from control.config import ControllerConfig
+from twin.interface import Obstacle, Ramp, StartPose
+
+PlantName = Literal["analytic", "twin"]
+StartModeName = Literal["two-wheel", "four-wheel"]
+InitiationKind = Literal["none", "sharp-turn", "ramp"]
+
+PLANTS: tuple[str, ...] = ("analytic", "twin")
+START_MODES: tuple[str, ...] = ("two-wheel", "four-wheel")
+INITIATION_KINDS: tuple[str, ...] = ("none", "sharp-turn", "ramp")
+REFERENCE_KINDS: tuple[str, ...] = ("line",)
+
+# ControllerConfig fields held in radians: in a scenario file they carry a unit suffix.
+# (A test checks that every field commented "[rad...]" in control/config.py is listed.)
+ANGLE_FIELDS: frozenset[str] = frozenset({"steer_max"})  # given as <name>_deg
+ANGLE_RATE_FIELDS: frozenset[str] = frozenset(
+    {"steer_rate_max", "plan_roll_rate_max"}
+)  # given as <name>_deg_s
+# ControllerConfig fields that come from elsewhere (one place per setting).
+_RESERVED_CONTROLLER: dict[str, str] = {
+    "use_cbf": "use the --no-cbf flag",
+    "use_gp": "use the --no-gp flag",
+    "use_roll_cbf": "set safety.roll_cbf",
+    "roll_max": "set safety.roll_max_deg",
+    "roll_min": "set safety.roll_min_deg",
+    "roll_rate_max": "set safety.roll_rate_max_deg_s",
+    "goal_tolerance": "set goal.tolerance_m",
+}
+# Range checks for [controller] numbers (fields not listed only need to be finite).
+_POSITIVE_CONTROLLER = frozenset(
+    {"dt", "slack_weight", "min_speed", "speed_gain", "heading_gain", "roll_rate_pole",
+     "bem_alpha", "bem_eps", "steer_max", "steer_rate_max", "obstacle_poles", "roll_poles",
+     "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max"}
+)  # fmt: skip
+_NONNEGATIVE_CONTROLLER = frozenset(
+    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band",
+     "tie_break_width", "tie_break_fraction"}
+)  # fmt: skip
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+class ScenarioError(ValueError):
+    """Bad scenario input. The message is one line and names the offending key."""
+
+
+# --------------------------------------------------------------------------- dataclasses
+
+
+@dataclass(frozen=True)
+class VehicleSpec:
+    """``speed_mps``: cruise speed set-point [m/s]."""
+
+    speed_mps: float
+
+
+@dataclass(frozen=True)
+class StartSpec:
+    """Initial pose. Position [m] of C2, ``yaw_deg`` [deg], ``roll_deg`` [deg] from the
+    balanced pose and ``roll_rate_deg_s`` [deg/s] (both ignored in four-wheel mode, where
+    the truck rests at roll = -phi_G), ``speed_mps`` [m/s] (None = vehicle.speed_mps)."""
+
+    x: float = 0.0
+    y: float = 0.0
+    yaw_deg: float = 0.0
+    mode: StartModeName = "two-wheel"
+    roll_deg: float = 0.0
+    roll_rate_deg_s: float = 0.0
+    speed_mps: float | None = None
+
+
+@dataclass(frozen=True)
+class GoalSpec:
+    """Goal point [m]; reached when the distance from C2 is <= ``tolerance_m`` [m]."""
+
+    x: float
+    y: float
+    tolerance_m: float = 0.5
+
+
+@dataclass(frozen=True)
+class ReferenceSpec:
+    """Line reference r_d(t) = (x0 + vx t, y0 + vy t) [m]; the run "tracked" it when the
+    final distance |r - r_d| is <= ``tolerance_m`` [m]."""
+
+    vx: float
+    vy: float
+    kind: Literal["line"] = "line"
+    x0: float = 0.0
+    y0: float = 0.0
+    tolerance_m: float = 1.0
+
+    def point(self, t: float) -> tuple[float, float]:
+        """Reference position [m] at time ``t`` [s]."""
+        return (self.x0 + self.vx * t, self.y0 + self.vy * t)
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """Circular obstacle: centre [m], ``radius`` R [m], ``buffer`` R_eps [m]."""
+
+    x: float
+    y: float
+    radius: float
+    buffer: float = 0.0
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """Roll bounds [deg], roll-rate bound [deg/s], and whether the roll barriers are on."""
+
+    roll_max_deg: float = 10.0
+    roll_min_deg: float = -10.0
+    roll_rate_max_deg_s: float = 50.0
+    roll_cbf: bool = True
+
+
+@dataclass(frozen=True)
+class InitiationSpec:
+    """How the truck gets onto two wheels (from a four-wheel start).
+
+    ``sharp-turn``: at ``start_s`` [s] steer to ``steer_deg`` [deg] (+ = left, which lifts
+    the left wheels) and hand over to the balance controller once roll exceeds
+    ``handover_roll_deg`` [deg]; fail after ``timeout_s`` [s]. ``ramp``: a wedge ramp
+    ``ramp_distance_m`` ahead of the start, see :func:`ramp`.
+    """
+
+    kind: InitiationKind = "none"
+    start_s: float = 0.0
+    steer_deg: float = 30.0
+    handover_roll_deg: float = -25.0
+    timeout_s: float = 3.0
+    ramp_distance_m: float = 1.5
+    ramp_length_m: float = 0.8
+    ramp_width_m: float = 0.3
+    ramp_height_m: float = 0.15
+    ramp_lateral_offset_m: float = 0.5
+
+
+@dataclass(frozen=True)
+class TwinSpec:
+    """MuJoCo twin options; ``None`` keeps the model's own value."""
+
+    randomize: bool = False
+    friction: float | None = None
+    mass_scale: float = 1.0
+    servo_delay_s: float | None = None
+    sensor_noise: float | None = None
+
+
+@dataclass(frozen=True)
+class AnalyticSpec:
+    """Options of the paper's analytic plant. The paper's simulation shows roll peaks of
+    15 deg, so it had no training wheel: the paper scenarios switch it off."""
+
+    training_wheel: bool = True
+    unmodeled: bool = True  # the paper's f_u terms
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A validated scenario (file units: SI, degrees). ``controller`` holds the
+    ``[controller]`` overrides exactly as given (keys as in the file, e.g.
+    ``steer_max_deg``); :func:`controller_config` turns them into a ControllerConfig.
+    ``source`` is where the spec came from (not part of equality)."""
+
+    name: str
+    duration_s: float
+    vehicle: VehicleSpec
+    start: StartSpec = field(default_factory=StartSpec)
+    description: str = ""
+    plant: PlantName = "analytic"
+    goal: GoalSpec | None = None
+    reference: ReferenceSpec | None = None
+    obstacles: tuple[ObstacleSpec, ...] = ()
+    controller: dict[str, Any] = field(default_factory=dict)
+    safety: SafetySpec = field(default_factory=SafetySpec)
+    initiation: InitiationSpec = field(default_factory=InitiationSpec)
+    twin: TwinSpec = field(default_factory=TwinSpec)
+    analytic: AnalyticSpec = field(default_factory=AnalyticSpec)
+    source: str = field(default="", compare=False)
+
+    @property
+    def horizon(self) -> int:
+        """MPC horizon H (``controller.horizon``, default ControllerConfig's)."""
+        return int(self.controller.get("horizon", ControllerConfig.horizon))
+
+    @property
+    def start_speed_mps(self) -> float:
+        """Initial speed [m/s]."""
+        s = self.start.speed_mps
+        return self.vehicle.speed_mps if s is None else s
+
+
+# --------------------------------------------------------------------------- reading
+
+
+_REQUIRED: Any = object()
+
+
+class _Table:
+    """Typed access to one TOML table; remembers which keys were read so the rest are
+    reported as unknown."""
+
+    def __init__(self, data: Any, path: str, ctx: _Ctx) -> None:
+        if not isinstance(data, dict):
+            ctx.fail(path, f"must be a table, got {_show(data)}")
+        self.data: dict[str, Any] = data
+        self.path = path
+        self.ctx = ctx
+        self.seen: set[str] = set()
+
+    def key(self, k: str) -> str:
+        return f"{self.path}.{k}" if self.path else k
+
+    def raw(self, k: str, default: Any = _REQUIRED) -> Any:
+        self.seen.add(k)
+        if k not in self.data:
+            if default is _REQUIRED:
+                self.ctx.fail_missing(self.key(k))
+            return default
+        return self.data[k]
+
+    def float(
+        self,
+        k: str,
+        default: Any = _REQUIRED,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        le: float | None = None,
+        lt: float | None = None,
+    ) -> Any:
+        v = self.raw(k, default)
+        if v is default and k not in self.data:
+            return v
+        return self.ctx.check_float(self.key(k), v, gt=gt, ge=ge, le=le, lt=lt)
+
+    def int(self, k: str, default: Any = _REQUIRED, *, ge: int | None = None) -> Any:
+        v = self.raw(k, default)
+        if v is default and k not in self.data:
+            return v
+        if isinstance(v, bool) or not isinstance(v, int):
+            self.ctx.fail(self.key(k), f"must be an integer, got {_show(v)}")
+        if ge is not None and v < ge:
+            self.ctx.fail(self.key(k), f"must be >= {ge}, got {v}")
+        return v
+
+    def bool(self, k: str, default: Any = _REQUIRED) -> Any:
+        v = self.raw(k, default)
+        if not isinstance(v, bool):
+            self.ctx.fail(self.key(k), f"must be true or false, got {_show(v)}")
+        return v
+
+    def str(self, k: str, default: Any = _REQUIRED, *, choices: tuple[str, ...] = ()) -> Any:
+        v = self.raw(k, default)
+        if not isinstance(v, str):
+            self.ctx.fail(self.key(k), f"must be a string, got {_show(v)}")
+        if choices and v not in choices:
+            opts = ", ".join(f'"{c}"' for c in choices)
+            self.ctx.fail(self.key(k), f"must be one of {opts}, got {_show(v)}")
+        return v
+
+    def done(self) -> None:
+        for k in self.data:
+            if k not in self.seen:
+                self.ctx.fail_unknown(self.key(k))
+
+
+@dataclass
+class _Ctx:
+    where: str
+    override_keys: frozenset[str] = frozenset()
+
+    def fail(self, key: str, message: str) -> typing.NoReturn:
+        raise ScenarioError(_one_line(f"{self.where}: {key} {message}"))
+
+    def fail_missing(self, key: str) -> typing.NoReturn:
+        raise ScenarioError(f"{self.where}: missing required key {key}")
+
+    def fail_unknown(self, key: str) -> typing.NoReturn:
+        origin = " (from --set)" if _plain(key) in self.override_keys else ""
+        raise ScenarioError(f"{self.where}: unknown key {key}{origin}")
+
+    def check_float(
+        self,
+        key: str,
+        v: Any,
+        *,
+        gt: float | None = None,
+        ge: float | None = None,
+        le: float | None = None,
+        lt: float | None = None,
+    ) -> float:
+        # bool is an int subclass in Python: never accept it as a number.
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            self.fail(key, f"must be a number, got {_show(v)}")
+        v = float(v)
+        if not math.isfinite(v):
+            self.fail(key, f"must be finite, got {v}")
+        if gt is not None and not v > gt:
+            self.fail(key, f"must be > {gt:g}, got {v}")
+        if ge is not None and not v >= ge:
+            self.fail(key, f"must be >= {ge:g}, got {v}")
+        if le is not None and not v <= le:
+            self.fail(key, f"must be <= {le:g}, got {v}")
+        if lt is not None and not v < lt:
+            self.fail(key, f"must be < {lt:g}, got {v}")
+        return v
+
+
+def _plain(key: str) -> str:
+    """``obstacles[0].radius`` -> ``obstacles.0.radius`` (how overrides are recorded)."""
+    return re.sub(r"\[(\d+)\]", r".\1", key)
+
+
+def _show(v: Any) -> str:
+    if isinstance(v, bool):
+        return f"{str(v).lower()} (a boolean)"
+    if isinstance(v, str):
+        return f'"{v}" (a string)'
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, list):
+        return "an array"
+    return repr(v)
+
+
+def _one_line(s: str) -> str:
+    return " ".join(s.split())
+
+
+def parse_scenario(
+    data: dict[str, Any], where: str = "scenario", *, override_keys: frozenset[str] = frozenset()
+) -> ScenarioSpec:
+    """Validate a parsed TOML document and build the :class:`ScenarioSpec`.
+
+    ``where`` prefixes every error message (usually the file name); keys listed in
+    ``override_keys`` (dotted, list indices as ``.0``) are reported as coming from --set.
+    """
+    ctx = _Ctx(where, override_keys)
+    top = _Table(data, "", ctx)
+    name = top.str("name")
+    if not _NAME_RE.match(name):
+        ctx.fail("name", f"must match [A-Za-z0-9_.-]+ (it names run directories), got {name!r}")
+    description = top.str("description", "")
+    plant = top.str("plant", "analytic", choices=PLANTS)
+    duration = top.float("duration_s", gt=0.0)
+
+    vt = _Table(top.raw("vehicle"), "vehicle", ctx)
+    vehicle = VehicleSpec(speed_mps=vt.float("speed_mps", gt=0.0))
+    vt.done()
+
+    st = _Table(top.raw("start", {}), "start", ctx)
+    start = StartSpec(
+        x=st.float("x", 0.0),
+        y=st.float("y", 0.0),
+        yaw_deg=st.float("yaw_deg", 0.0),
+        mode=st.str("mode", "two-wheel", choices=START_MODES),
+        roll_deg=st.float("roll_deg", 0.0, ge=-45.0, le=45.0),
+        roll_rate_deg_s=st.float("roll_rate_deg_s", 0.0),
+        speed_mps=st.float("speed_mps", None, ge=0.0),
+    )
+    st.done()
+
+    goal = None
+    if "goal" in data:
+        gt = _Table(top.raw("goal"), "goal", ctx)
+        goal = GoalSpec(
+            x=gt.float("x"), y=gt.float("y"), tolerance_m=gt.float("tolerance_m", 0.5, gt=0.0)
+        )
+        gt.done()
+    reference = None
+    if "reference" in data:
+        rt = _Table(top.raw("reference"), "reference", ctx)
+        reference = ReferenceSpec(
+            kind=rt.str("kind", "line", choices=REFERENCE_KINDS),
+            vx=rt.float("vx"),
+            vy=rt.float("vy"),
+            x0=rt.float("x0", 0.0),
+            y0=rt.float("y0", 0.0),
+            tolerance_m=rt.float("tolerance_m", 1.0, gt=0.0),
+        )
+        rt.done()
+        if reference.vx == 0.0 and reference.vy == 0.0:
+            ctx.fail("reference.vx", "and reference.vy must not both be 0")
+    if (goal is None) == (reference is None):
+        got = "both" if goal is not None else "neither"
+        raise ScenarioError(f"{where}: give exactly one of [goal] and [reference], got {got}")
+
+    raw_obs = top.raw("obstacles", [])
+    if not isinstance(raw_obs, list):
+        ctx.fail("obstacles", f"must be an array of tables ([[obstacles]]), got {_show(raw_obs)}")
+    obstacles = []
+    for i, item in enumerate(raw_obs):
+        ot = _Table(item, f"obstacles[{i}]", ctx)
+        obstacles.append(
+            ObstacleSpec(
+                x=ot.float("x"),
+                y=ot.float("y"),
+                radius=ot.float("radius", gt=0.0),
+                buffer=ot.float("buffer", 0.0, ge=0.0),
+            )
+        )
+        ot.done()
+
+    ct = top.raw("controller", {})
+    if not isinstance(ct, dict):
+        ctx.fail("controller", f"must be a table, got {_show(ct)}")
+    controller = dict(ct)
+    _controller_kwargs(controller, ctx)  # validates names, types and ranges
+
+    sft = _Table(top.raw("safety", {}), "safety", ctx)
+    roll_max = sft.float("roll_max_deg", 10.0, gt=0.0, le=45.0)
+    safety = SafetySpec(
+        roll_max_deg=roll_max,
+        roll_min_deg=sft.float("roll_min_deg", -10.0, ge=-45.0, lt=roll_max),
+        roll_rate_max_deg_s=sft.float("roll_rate_max_deg_s", 50.0, gt=0.0),
+        roll_cbf=sft.bool("roll_cbf", True),
+    )
+    sft.done()
+
+    it = _Table(top.raw("initiation", {}), "initiation", ctx)
+    initiation = InitiationSpec(
+        kind=it.str("kind", "none", choices=INITIATION_KINDS),
+        start_s=it.float("start_s", 0.0, ge=0.0, lt=duration),
+        steer_deg=it.float("steer_deg", 30.0, ge=-45.0, le=45.0),
+        handover_roll_deg=it.float("handover_roll_deg", -25.0, gt=-90.0, le=0.0),
+        timeout_s=it.float("timeout_s", 3.0, gt=0.0),
+        ramp_distance_m=it.float("ramp_distance_m", 1.5, ge=0.0),
+        ramp_length_m=it.float("ramp_length_m", 0.8, gt=0.0),
+        ramp_width_m=it.float("ramp_width_m", 0.3, gt=0.0),
+        ramp_height_m=it.float("ramp_height_m", 0.15, gt=0.0),
+        ramp_lateral_offset_m=it.float("ramp_lateral_offset_m", 0.5),
+    )
+    it.done()
+    if initiation.kind == "sharp-turn" and initiation.steer_deg == 0.0:
+        ctx.fail("initiation.steer_deg", "must not be 0 for a sharp-turn initiation")
+    if initiation.kind != "none" and start.mode != "four-wheel":
+        ctx.fail(
+            "initiation.kind",
+            f'= "{initiation.kind}" needs start.mode = "four-wheel", got "{start.mode}"',
+        )
+
+    tt = _Table(top.raw("twin", {}), "twin", ctx)
+    twin = TwinSpec(
+        randomize=tt.bool("randomize", False),
+        friction=tt.float("friction", None, gt=0.0),
+        mass_scale=tt.float("mass_scale", 1.0, gt=0.0),
+        servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
+        sensor_noise=tt.float("sensor_noise", None, ge=0.0),
+    )
+    tt.done()
+    ta = _Table(top.raw("analytic", {}), "analytic", ctx)
+    analytic = AnalyticSpec(
+        training_wheel=ta.bool("training_wheel", True), unmodeled=ta.bool("unmodeled", True)
+    )
+    ta.done()
+    top.done()
+
+    # Geometry: the start and the goal must lie outside every obstacle's buffer zone.
+    for i, ob in enumerate(obstacles):
+        reach = ob.radius + ob.buffer
+        for label, px, py in (("start", start.x, start.y),) + (
+            (("goal", goal.x, goal.y),) if goal is not None else ()
+        ):
+            d = math.hypot(px - ob.x, py - ob.y)
+            if d < reach:
+                raise ScenarioError(
+                    f"{where}: {label}.x/{label}.y = ({px:g}, {py:g}) lies inside obstacles[{i}]"
+                    f" (distance {d:.3g} m < radius + buffer = {reach:.3g} m)"
+                )
+
+    return ScenarioSpec(
+        name=name,
+        description=description,
+        plant=plant,
+        duration_s=duration,
+        vehicle=vehicle,
+        start=start,
+        goal=goal,
+        reference=reference,
+        obstacles=tuple(obstacles),
+        controller=controller,
+        safety=safety,
+        initiation=initiation,
+        twin=twin,
+        analytic=analytic,
+        source=where,
+    )
+
+
+# --------------------------------------------------------------------------- controller
+
+
+def _controller_kwargs(controller: dict[str, Any], ctx: _Ctx) -> dict[str, Any]:
+    """Map ``[controller]`` keys onto ControllerConfig keyword arguments (radians)."""
+    hints = typing.get_type_hints(ControllerConfig)
+    out: dict[str, Any] = {}
+    for key, value in controller.items():
+        full = f"controller.{key}"
+        name, scale = key, 1.0
+        if key.endswith("_deg_s") and key[: -len("_deg_s")] in ANGLE_RATE_FIELDS:
+            name, scale = key[: -len("_deg_s")], math.pi / 180.0
+        elif key.endswith("_deg") and key[: -len("_deg")] in ANGLE_FIELDS:
+            name, scale = key[: -len("_deg")], math.pi / 180.0
+        elif key in ANGLE_FIELDS:
+            ctx.fail(full, f"is in radians inside the code: give controller.{key}_deg")
+        elif key in ANGLE_RATE_FIELDS:
+            ctx.fail(full, f"is in radians inside the code: give controller.{key}_deg_s")
+        base = key.removesuffix("_deg_s").removesuffix("_deg")
+        hint_text = _RESERVED_CONTROLLER.get(key) or _RESERVED_CONTROLLER.get(base)
+        if hint_text:
+            ctx.fail(full, f"is not set here: {hint_text}")
+        if name not in hints:
+            ctx.fail_unknown(full)
+        out[name] = _check_controller_value(full, name, value, hints[name], scale, ctx)
+    return out
+
+
+def _check_controller_value(
+    full: str, name: str, value: Any, hint: Any, scale: float, ctx: _Ctx
+) -> Any:
+    origin = typing.get_origin(hint)
+    positive = name in _POSITIVE_CONTROLLER
+    nonneg = name in _NONNEGATIVE_CONTROLLER
+    bounds = {"gt": 0.0} if positive else ({"ge": 0.0} if nonneg else {})
+    if hint is bool:
+        if not isinstance(value, bool):
+            ctx.fail(full, f"must be true or false, got {_show(value)}")
+        return value
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            ctx.fail(full, f"must be an integer, got {_show(value)}")
+        if name == "horizon" and value < 1:
+            ctx.fail(full, f"must be >= 1, got {value}")
+        return value
+    if hint is float:
+        return ctx.check_float(full, value, **bounds) * scale
+    if origin is Literal:
+        options = typing.get_args(hint)
+        if not isinstance(value, str) or value not in options:
+            opts = ", ".join(f'"{o}"' for o in options)
+            ctx.fail(full, f"must be one of {opts}, got {_show(value)}")
+        return value
+    if origin is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, list):
+            ctx.fail(full, f"must be an array of {len(args)} numbers, got {_show(value)}")
+        if len(value) != len(args):
+            ctx.fail(full, f"must have {len(args)} elements, got {len(value)}")
+        return tuple(
+            ctx.check_float(f"{full}[{i}]", v, **bounds) * scale for i, v in enumerate(value)
+        )
+    ctx.fail(full, f"has a type ({hint}) that scenario files cannot set")
+
+
+def controller_config(spec: ScenarioSpec, *, use_cbf: bool, use_gp: bool) -> ControllerConfig:
+    """The ControllerConfig for ``spec`` (radians inside).
+
+    ``safety`` gives roll_max, roll_min, roll_rate_max (deg -> rad) and use_roll_cbf;
+    ``use_cbf = False`` (``--no-cbf``) turns off every barrier, obstacle and roll;
+    ``goal.tolerance_m`` gives goal_tolerance; ``[controller]`` keys map by name.
+    """
+    ctx = _Ctx(_where(spec))
+    kwargs = _controller_kwargs(spec.controller, ctx)
+    kwargs.update(
+        use_cbf=use_cbf,
+        use_roll_cbf=use_cbf and spec.safety.roll_cbf,
+        use_gp=use_gp,
+        roll_max=math.radians(spec.safety.roll_max_deg),
+        roll_min=math.radians(spec.safety.roll_min_deg),
+        roll_rate_max=math.radians(spec.safety.roll_rate_max_deg_s),
+    )
+    if spec.goal is not None:
+        kwargs["goal_tolerance"] = spec.goal.tolerance_m
+    try:
+        return ControllerConfig(**kwargs)
+    except ValueError as exc:
+        raise ScenarioError(_one_line(f"{ctx.where}: {exc}")) from None
+
+
+def _where(spec: ScenarioSpec) -> str:
+    return Path(spec.source).name if spec.source else spec.name
+
+
+def start_pose(spec: ScenarioSpec) -> StartPose:
+    """The plant's StartPose (radians). Roll and roll rate are passed as given; plants
+    ignore them in four-wheel mode."""
+    s = spec.start
+    return StartPose(
+        x=s.x,
+        y=s.y,
+        yaw=math.radians(s.yaw_deg),
+        speed=spec.start_speed_mps,
+        mode=s.mode,
+        roll=math.radians(s.roll_deg),
+        roll_rate=math.radians(s.roll_rate_deg_s),
+        steer=0.0,
+    )
+
+
+def obstacles(spec: ScenarioSpec) -> tuple[Obstacle, ...]:
+    """The plant's obstacles."""
+    return tuple(Obstacle(x=o.x, y=o.y, radius=o.radius, buffer=o.buffer) for o in spec.obstacles)
+
+
+def ramp(spec: ScenarioSpec) -> Ramp | None:
+    """The ramp of a ``ramp`` initiation (``ramp_distance_m`` ahead of the start along its
+    heading, centred ``ramp_lateral_offset_m`` left of C2's path), else None."""
+    ini = spec.initiation
+    if ini.kind != "ramp":
+        return None
+    yaw = math.radians(spec.start.yaw_deg)
+    return Ramp(
+        x=spec.start.x + ini.ramp_distance_m * math.cos(yaw),
+        y=spec.start.y + ini.ramp_distance_m * math.sin(yaw),
+        yaw=yaw,
+        length=ini.ramp_length_m,
+        width=ini.ramp_width_m,
+        height=ini.ramp_height_m,
+        lateral_offset=ini.ramp_lateral_offset_m,
+    )
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def _parse_value(text: str) -> Any:
+    """A --set value as a TOML literal (``3``, ``2.5``, ``true``, ``[1, 2]``,
+    ``{x = 1}``, ``"s"``), falling back to the raw string (``twin``, ``paper``)."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _split_key(key: str) -> list[str | int]:
+    parts: list[str | int] = []
+    for piece in key.split("."):
+        m = re.fullmatch(r"([A-Za-z0-9_-]+)((?:\[\d+\])*)", piece)
+        if not m:
+            raise ScenarioError(f"--set {key}: bad key (use section.key or obstacles[0].radius)")
+        name = m.group(1)
+        parts.append(int(name) if name.isdigit() else name)
+        parts.extend(int(i) for i in re.findall(r"\[(\d+)\]", m.group(2)))
+    if isinstance(parts[0], int):
+        raise ScenarioError(f"--set {key}: bad key (use section.key or obstacles[0].radius)")
+    return parts
+
+
+def apply_overrides(data: dict[str, Any], overrides: typing.Iterable[str]) -> frozenset[str]:
+    """Apply ``KEY=VALUE`` strings to the parsed TOML ``data`` in place.
+
+    Keys are ``name`` (top level), ``section.key`` or ``obstacles[0].radius``
+    (``obstacles.0.radius`` also works). Returns the set of overridden keys (dotted,
+    indices as ``.0``) so validation can say which errors came from --set.
+    """
+    touched: set[str] = set()
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE, e.g. controller.horizon=10")
+        parts = _split_key(key)
+        node: Any = data
+        for depth, part in enumerate(parts[:-1]):
+            here = ".".join(str(p) for p in parts[: depth + 1])
+            if isinstance(part, int):
+                if not isinstance(node, list) or part >= len(node):
+                    n = len(node) if isinstance(node, list) else 0
+                    raise ScenarioError(f"--set {key}: index {part} out of range ({n} entries)")
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"--set {key}: {here} is not a table")
+                if part not in node:
+                    nxt = parts[depth + 1]
+                    node[part] = [] if isinstance(nxt, int) else {}
+                node = node[part]
+        last = parts[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or last >= len(node):
+                raise ScenarioError(f"--set {key}: index {last} out of range")
+            node[last] = _parse_value(text.strip())
+        else:
+            if not isinstance(node, dict):
+                raise ScenarioError(f"--set {key}: the parent of {last} is not a table")
+            node[last] = _parse_value(text.strip())
+        touched.add(".".join(str(p) for p in parts))
+    return frozenset(touched)
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def resolve_path(name_or_path: str | Path) -> Path:
+    """A built-in scenario name or a path to a .toml file."""
+    from scenarios.registry import BUILTIN
+
+    text = str(name_or_path)
+    if text in BUILTIN:
+        return BUILTIN[text]
+    path = Path(text)
+    if path.suffix == ".toml" or path.exists() or "/" in text:
+        return path
+    names = ", ".join(sorted(BUILTIN))
+    raise ScenarioError(f"unknown scenario {text!r}: not a built-in ({names}) nor a .toml file")
+
+
+def load_scenario(name_or_path: str | Path, overrides: typing.Iterable[str] = ()) -> ScenarioSpec:
+    """Load a built-in scenario by name or a .toml file, apply ``--set`` overrides, validate.
+
+    Raises ScenarioError (one line naming the key) for a missing file, a TOML syntax error
+    or any schema violation.
+    """
+    path = resolve_path(name_or_path)
+    where = path.name
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except IsADirectoryError:
+        raise ScenarioError(f"{path}: is a directory, not a scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{where}: not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(_one_line(f"{where}: TOML syntax error: {exc}")) from None
+    touched = apply_overrides(data, overrides)
+    spec = parse_scenario(data, where, override_keys=touched)
+    return dataclasses.replace(spec, source=str(path))
+
+
+def loads_scenario(text: str, where: str = "scenario.toml") -> ScenarioSpec:
+    """Parse and validate scenario TOML text (no overrides)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(_one_line(f"{where}: TOML syntax error: {exc}")) from None
+    return parse_scenario(data, where)
+
+
+def with_overrides(spec: ScenarioSpec, overrides: typing.Iterable[str]) -> ScenarioSpec:
+    """A copy of ``spec`` with ``--set``-style overrides applied and re-validated (used
+    by sweeps: ``with_overrides(spec, ["controller.horizon=10", "vehicle.speed_mps=4"])``)."""
+    data = spec_to_dict(spec)
+    touched = apply_overrides(data, overrides)
+    new = parse_scenario(data, _where(spec), override_keys=touched)
+    return dataclasses.replace(new, source=spec.source)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+def spec_to_dict(spec: ScenarioSpec) -> dict[str, Any]:
+    """The resolved spec as a TOML-shaped dict (every default filled in, None left out)."""
+
+    def clean(obj: Any) -> dict[str, Any]:
+        return {k: v for k, v in dataclasses.asdict(obj).items() if v is not None}
+
+    out: dict[str, Any] = {
+        "name": spec.name,
+        "description": spec.description,
+        "plant": spec.plant,
+        "duration_s": spec.duration_s,
+        "vehicle": clean(spec.vehicle),
+        "start": clean(spec.start),
+    }
+    if spec.goal is not None:
+        out["goal"] = clean(spec.goal)
+    if spec.reference is not None:
+        out["reference"] = clean(spec.reference)
+    if spec.obstacles:
+        out["obstacles"] = [clean(o) for o in spec.obstacles]
+    out["controller"] = {"horizon": spec.horizon, **spec.controller}
+    out["safety"] = clean(spec.safety)
+    out["initiation"] = clean(spec.initiation)
+    out["twin"] = clean(spec.twin)
+    out["analytic"] = clean(spec.analytic)
+    return out
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            raise ValueError(f"cannot write non-finite float {v} to TOML")
+        return repr(v)
+    if isinstance(v, str):
+        # JSON string escapes are valid TOML basic-string escapes for this use.
+        import json
+
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(data: dict[str, Any]) -> str:
+    """Minimal TOML writer for the scenario schema: top-level scalars, then one level of
+    tables, then arrays of tables (tomli-w is not a dependency)."""
+    lines: list[str] = []
+    scalars = {k: v for k, v in data.items() if not isinstance(v, dict | list) or _is_array(v)}
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    arrays = {k: v for k, v in data.items() if isinstance(v, list) and not _is_array(v)}
+    for k, v in scalars.items():
+        lines.append(f"{k} = {_toml_value(v)}")
+    for k, table in tables.items():
+        lines += ["", f"[{k}]"]
+        lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in table.items()]
+    for k, items in arrays.items():
+        for table in items:
+            lines += ["", f"[[{k}]]"]
+            lines += [f"{kk} = {_toml_value(vv)}" for kk, vv in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _is_array(v: Any) -> bool:
+    """A list of scalars (a TOML array), as opposed to an array of tables."""
+    return isinstance(v, list | tuple) and not any(isinstance(x, dict) for x in v)
+
+
+def spec_to_toml(spec: ScenarioSpec) -> str:
+    """The resolved spec as TOML text; ``loads_scenario`` of it gives back ``spec``."""
+    return dumps_toml(spec_to_dict(spec))
+
+
+# --------------------------------------------------------------------------- controller inputs
+
+
+def controller_reference(spec: ScenarioSpec) -> Any:
+    """``control.controller.Reference`` for the spec (goal point or line); ``speed`` is
+    ``vehicle.speed_mps`` (for paper-d it equals |v_d|)."""
+    from control.controller import Reference  # lazy: pulls in the QP machinery
+
+    if spec.goal is not None:
+        return Reference(kind="goal", speed=spec.vehicle.speed_mps, goal=(spec.goal.x, spec.goal.y))
+    r = spec.reference
+    assert r is not None
+    return Reference(
+        kind="line",
+        speed=spec.vehicle.speed_mps,
+        origin=(r.x0, r.y0),
+        velocity=(r.vx, r.vy),
+    )
+
+
+def initiation_plan(spec: ScenarioSpec) -> Any:
+    """``control.controller.InitiationPlan`` for the spec (degrees -> radians)."""
+    from control.controller import InitiationPlan
+
+    ini = spec.initiation
+    return InitiationPlan(
+        kind=ini.kind,
+        start_s=ini.start_s,
+        steer=math.radians(ini.steer_deg),
+        handover_roll=math.radians(ini.handover_roll_deg),
+    )

@@ -1,0 +1,306 @@
+"""Scenario files: every built-in loads; every bad input is a one-line ScenarioError
+naming the key; --set overrides; mapping onto ControllerConfig (degrees -> radians)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from control.config import ControllerConfig
+from scenarios.registry import BUILTIN, BUILTIN_DIR, list_scenarios
+from scenarios.spec import (
+    ScenarioError,
+    controller_config,
+    load_scenario,
+    loads_scenario,
+    obstacles,
+    ramp,
+    spec_to_toml,
+    start_pose,
+    with_overrides,
+)
+
+GOOD = """
+name = "t"
+plant = "analytic"
+duration_s = 10.0
+
+[vehicle]
+speed_mps = 2.5
+
+[start]
+x = 0.0
+y = 0.0
+yaw_deg = 45.0
+mode = "two-wheel"
+roll_deg = 0.0
+
+[goal]
+x = 10.0
+y = 10.0
+
+[[obstacles]]
+x = 5.0
+y = 5.0
+radius = 2.5
+buffer = 0.5
+
+[controller]
+horizon = 5
+
+[safety]
+roll_max_deg = 10.0
+roll_rate_max_deg_s = 50.0
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "scenario.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def error_of(tmp_path: Path, text: str, overrides: list[str] | None = None) -> str:
+    with pytest.raises(ScenarioError) as info:
+        load_scenario(str(write(tmp_path, text)), overrides or [])
+    msg = str(info.value)
+    assert "\n" not in msg
+    return msg
+
+
+@pytest.mark.parametrize("name", sorted(BUILTIN))
+def test_builtin_scenario_loads_and_maps(name: str) -> None:
+    spec = load_scenario(name, [])
+    assert spec.name == name
+    assert spec.plant == "analytic"
+    assert (spec.goal is None) != (spec.reference is None)
+    cfg = controller_config(spec, use_cbf=True, use_gp=True)
+    assert isinstance(cfg, ControllerConfig)
+    assert cfg.roll_max == pytest.approx(math.radians(spec.safety.roll_max_deg))
+    pose = start_pose(spec)
+    assert pose.yaw == pytest.approx(math.radians(spec.start.yaw_deg))
+    assert len(obstacles(spec)) == len(spec.obstacles)
+    # The resolved spec written as TOML loads back to the same spec.
+    assert loads_scenario(spec_to_toml(spec)) == spec
+
+
+def test_registry_matches_files_and_lists_one_line_each() -> None:
+    on_disk = {p.stem for p in BUILTIN_DIR.glob("*.toml")}
+    assert on_disk == set(BUILTIN)
+    items = list_scenarios()
+    assert [n for n, _ in items] == list(BUILTIN)
+    assert all(d and "\n" not in d for _, d in items)
+
+
+def test_paper_numbers() -> None:
+    a = load_scenario("paper-a")
+    assert (a.obstacles[0].x, a.obstacles[0].y, a.obstacles[0].radius) == (5, 5, 2.5)
+    assert a.obstacles[0].buffer == 0.5 and a.vehicle.speed_mps == 2.5
+    assert (a.goal.x, a.goal.y) == (10, 10) and a.start.yaw_deg == 45
+    c = load_scenario("paper-c")
+    assert c.start.mode == "four-wheel" and c.initiation.kind == "sharp-turn"
+    assert c.safety.roll_max_deg == 5 and c.safety.roll_rate_max_deg_s == 50
+    d = load_scenario("paper-d")
+    assert [(o.x, o.y) for o in d.obstacles] == [(20, 20), (27.5, 27.5), (35, 35)]
+    assert d.reference.vx == d.reference.vy == 1.6 and d.initiation.start_s == 5
+    assert d.vehicle.speed_mps == pytest.approx(1.6 * math.sqrt(2), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("change", "key"),
+    [
+        (("radius = 2.5", "radius = -1.0"), "obstacles[0].radius"),
+        (("radius = 2.5", "radius = 0"), "obstacles[0].radius"),
+        (("buffer = 0.5", "buffer = -0.1"), "obstacles[0].buffer"),
+        (("duration_s = 10.0", "duration_s = -1.0"), "duration_s"),
+        (("duration_s = 10.0", "duration_s = nan"), "duration_s"),
+        (("duration_s = 10.0", "duration_s = inf"), "duration_s"),
+        (("duration_s = 10.0", 'duration_s = "long"'), "duration_s"),
+        (("horizon = 5", "horizon = 0"), "controller.horizon"),
+        (("horizon = 5", "horizon = -3"), "controller.horizon"),
+        (("horizon = 5", "horizon = 5.5"), "controller.horizon"),
+        (("horizon = 5", "horizon = true"), "controller.horizon"),
+        (("speed_mps = 2.5", "speed_mps = true"), "vehicle.speed_mps"),
+        (("speed_mps = 2.5", "speed_mps = 0.0"), "vehicle.speed_mps"),
+        (("x = 10.0", "x = false"), "goal.x"),
+        (("roll_max_deg = 10.0", "roll_max_deg = 90.0"), "safety.roll_max_deg"),
+        (("roll_max_deg = 10.0", "roll_max_deg = -5.0"), "safety.roll_max_deg"),
+        (('mode = "two-wheel"', 'mode = "three-wheel"'), "start.mode"),
+        (('plant = "analytic"', 'plant = "gazebo"'), "plant"),
+        (("horizon = 5", "horizon = 5\nbogus = 1"), "controller.bogus"),
+        (("roll_deg = 0.0", "roll_deg = 0.0\ncolour = 1"), "start.colour"),
+        (("buffer = 0.5", "buffer = 0.5\nheight = 1"), "obstacles[0].height"),
+        (('name = "t"', 'name = "t"\nspeed = 3'), "speed"),
+        (("horizon = 5", "horizon = 5\nsteer_max = 0.5"), "controller.steer_max"),
+        (("horizon = 5", "horizon = 5\nroll_max_deg = 5"), "controller.roll_max_deg"),
+        (("horizon = 5", 'horizon = 5\ncbf_gains = "complex"'), "controller.cbf_gains"),
+        (("horizon = 5", "horizon = 5\nw_input = [1.0]"), "controller.w_input"),
+        (
+            ("speed_mps = 2.5", "speed_mps = 2.5\n[initiation]\nkind = 'sharp-turn'"),
+            "initiation.kind",
+        ),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path: Path, change: tuple[str, str], key: str) -> None:
+    old, new = change
+    assert old in GOOD
+    msg = error_of(tmp_path, GOOD.replace(old, new, 1))
+    assert msg.startswith("scenario.toml: ")
+    assert key in msg
+
+
+def test_good_file_loads_with_int_for_float(tmp_path: Path) -> None:
+    spec = load_scenario(str(write(tmp_path, GOOD.replace("duration_s = 10.0", "duration_s = 10"))))
+    assert spec.duration_s == 10.0 and isinstance(spec.duration_s, float)
+
+
+def test_syntax_error(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, GOOD.replace("[vehicle]", "[vehicle"))
+    assert "syntax" in msg and msg.startswith("scenario.toml")
+
+
+def test_missing_file_and_unknown_name(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="no such scenario file"):
+        load_scenario(str(tmp_path / "nope.toml"))
+    with pytest.raises(ScenarioError, match="unknown scenario"):
+        load_scenario("no-such-builtin")
+
+
+def test_missing_required_keys(tmp_path: Path) -> None:
+    assert "vehicle.speed_mps" in error_of(tmp_path, GOOD.replace("speed_mps = 2.5", ""))
+    assert "duration_s" in error_of(tmp_path, GOOD.replace("duration_s = 10.0", ""))
+    assert "vehicle" in error_of(tmp_path, GOOD.replace("[vehicle]\nspeed_mps = 2.5", ""))
+
+
+def test_goal_xor_reference(tmp_path: Path) -> None:
+    both = GOOD + "\n[reference]\nvx = 1.0\nvy = 1.0\n"
+    assert "exactly one" in error_of(tmp_path, both)
+    neither = GOOD.replace("[goal]\nx = 10.0\ny = 10.0", "")
+    assert "exactly one" in error_of(tmp_path, neither)
+
+
+def test_start_and_goal_inside_obstacle(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, GOOD.replace("x = 0.0\ny = 0.0", "x = 4.0\ny = 4.5", 1))
+    assert "start" in msg and "obstacles[0]" in msg
+    # Inside the buffer (radius 2.5 < d = 2.83 < radius + buffer = 3) counts as inside.
+    msg = error_of(tmp_path, GOOD, ["goal.x=7", "goal.y=7"])
+    assert "goal" in msg and "obstacles[0]" in msg
+
+
+def test_overrides_top_level_and_sections(tmp_path: Path) -> None:
+    path = str(write(tmp_path, GOOD))
+    spec = load_scenario(
+        path,
+        [
+            "duration_s=20",
+            "controller.horizon=10",
+            "vehicle.speed_mps=3.5",
+            "plant=twin",
+            "obstacles[0].radius=1.5",
+            "safety.roll_cbf=false",
+            "controller.cbf_gains=paper",
+            "controller.steer_max_deg=25",
+            "controller.w_input=[1, 2]",
+        ],
+    )
+    assert spec.duration_s == 20.0 and spec.horizon == 10 and spec.vehicle.speed_mps == 3.5
+    assert spec.plant == "twin" and spec.obstacles[0].radius == 1.5
+    assert spec.safety.roll_cbf is False
+    cfg = controller_config(spec, use_cbf=True, use_gp=False)
+    assert cfg.cbf_gains == "paper" and cfg.horizon == 10 and cfg.use_gp is False
+    assert cfg.steer_max == pytest.approx(math.radians(25))
+    assert cfg.w_input == (1.0, 2.0)
+    assert cfg.use_roll_cbf is False and cfg.use_cbf is True
+    off = controller_config(load_scenario(path), use_cbf=False, use_gp=True)
+    assert off.use_cbf is False and off.use_roll_cbf is False
+    # The same key with the other index syntax.
+    assert load_scenario(path, ["obstacles.0.buffer=0.25"]).obstacles[0].buffer == 0.25
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("controller.nonsense=1", "controller.nonsense"),
+        ("vehicle.wheels=4", "vehicle.wheels"),
+        ("colour=red", "colour"),
+        ("safety.roll_max_deg=true", "safety.roll_max_deg"),
+        ("obstacles[0].radius=-2", "obstacles[0].radius"),
+        ("obstacles[3].radius=2", "obstacles[3].radius"),
+        ("controller.horizon=0", "controller.horizon"),
+    ],
+)
+def test_bad_overrides_fail_naming_the_key(tmp_path: Path, override: str, key: str) -> None:
+    msg = error_of(tmp_path, GOOD, [override])
+    assert key in msg or key.replace("[", ".").replace("]", "") in msg
+
+
+def test_override_syntax_errors(tmp_path: Path) -> None:
+    assert "KEY=VALUE" in error_of(tmp_path, GOOD, ["controller.horizon"])
+    assert "KEY=VALUE" in error_of(tmp_path, GOOD, ["=3"])
+    assert "not a table" in error_of(tmp_path, GOOD, ["name.x=3"])
+
+
+def test_unknown_override_is_marked(tmp_path: Path) -> None:
+    assert "(from --set)" in error_of(tmp_path, GOOD, ["controller.nonsense=1"])
+
+
+def test_with_overrides_revalidates() -> None:
+    spec = load_scenario("paper-b")
+    faster = with_overrides(spec, ["vehicle.speed_mps=5", "controller.horizon=15"])
+    assert faster.vehicle.speed_mps == 5.0 and faster.horizon == 15
+    assert faster.start_speed_mps == 5.0
+    with pytest.raises(ScenarioError, match=r"controller\.horizon"):
+        with_overrides(spec, ["controller.horizon=0"])
+
+
+def test_ramp_and_four_wheel_start(tmp_path: Path) -> None:
+    text = GOOD.replace('mode = "two-wheel"', 'mode = "four-wheel"') + (
+        '\n[initiation]\nkind = "ramp"\nramp_distance_m = 2.0\n'
+    )
+    spec = load_scenario(str(write(tmp_path, text)))
+    r = ramp(spec)
+    assert r is not None
+    assert r.x == pytest.approx(2 * math.cos(math.radians(45)))
+    assert r.yaw == pytest.approx(math.radians(45))
+    assert ramp(load_scenario("paper-a")) is None
+    assert start_pose(spec).mode == "four-wheel"
+
+
+def test_every_radian_controller_field_has_a_degree_key() -> None:
+    """A ControllerConfig field commented [rad] or [rad/s] must be listed in ANGLE_FIELDS /
+    ANGLE_RATE_FIELDS, or scenario files would pass radians where users write degrees."""
+    import inspect
+    import re
+
+    from control import config
+    from scenarios.spec import _RESERVED_CONTROLLER, ANGLE_FIELDS, ANGLE_RATE_FIELDS
+
+    src = inspect.getsource(config.ControllerConfig)
+    rad = set(re.findall(r"^\s+(\w+):[^#\n]*#\s*\[rad\]", src, re.M))
+    rad_s = set(re.findall(r"^\s+(\w+):[^#\n]*#\s*\[rad/s\]", src, re.M))
+    assert "steer_max" in rad and "steer_rate_max" in rad_s
+    assert rad - set(_RESERVED_CONTROLLER) <= ANGLE_FIELDS
+    assert rad_s - set(_RESERVED_CONTROLLER) <= ANGLE_RATE_FIELDS
+
+
+def test_rate_field_in_degrees(tmp_path: Path) -> None:
+    spec = load_scenario(str(write(tmp_path, GOOD)), ["controller.plan_roll_rate_max_deg_s=20"])
+    cfg = controller_config(spec, use_cbf=True, use_gp=True)
+    assert cfg.plan_roll_rate_max == pytest.approx(math.radians(20))
+
+
+def test_controller_reference_and_initiation_plan() -> None:
+    pytest.importorskip("control.controller")
+    from scenarios.spec import controller_reference, initiation_plan
+
+    d = load_scenario("paper-d")
+    ref = controller_reference(d)
+    assert ref.kind == "line" and ref.velocity == (1.6, 1.6)
+    assert ref.point(10.0) == pytest.approx([16.0, 16.0])
+    plan = initiation_plan(d)
+    assert plan.kind == "sharp-turn" and plan.start_s == 5.0
+    assert plan.steer == pytest.approx(math.radians(30.0))
+    a = controller_reference(load_scenario("paper-a"))
+    assert a.kind == "goal" and a.goal == (10.0, 10.0) and a.speed == 2.5
