@@ -62,13 +62,15 @@ class ControllerConfig:
     heading_gain: float = 1.0  # gain on the pure-pursuit curvature of the nominal law
     lookahead_s: float = 1.0  # [s] look-ahead along a line reference
     goal_tolerance: float = 0.5  # [m]
-    plan_roll_rate_max: float = math.radians(60.0)  # [rad/s] BEM roll rate the plan may ask
+    plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
     tie_break_fraction: float = 0.3  # left bias, as a fraction of the BEM yaw-rate bound
     bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
     # Learning
     use_gp: bool = True
+    gp_in_roll_law: bool = True  # use the GP roll mean in the roll law and the roll filter
+    gp_input_iterations: int = 0  # fixed-point steps for the GP term's steer dependence (roll law)
     # BEM (DESIGN 2, item 4)
     bem_method: BemMethod = "newton"
     bem_alpha: float = 0.05  # gradient step of the paper's method (in degrees, see bem.py)

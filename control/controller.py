@@ -278,6 +278,17 @@ class SkiStuntController:
             r = bem_newton(self.p, speed, u_yaw, res) if res else bem_newton(self.p, speed, u_yaw)
         return r.roll_e, r.iterations
 
+    def _roll_law(self, state: TruckState, roll_e: float, roll_e_dot: float, roll_e_dd: float,
+                  gains, mu_roll: float) -> float:  # type: ignore[no-untyped-def]
+        return roll_law_yaw_rate(self.p, state.roll, state.roll_rate, state.speed, roll_e,
+                                 roll_e_dot, roll_e_dd, gains, mu_roll, self.cfg.min_speed)
+
+    def _steer_of(self, state: TruckState, u_yaw: float, speed: float) -> float:
+        cfg = self.cfg
+        return steer_for_yaw_rate(self.p, u_yaw, speed, state.roll, self._steer_cmd_prev,
+                                  steer_max=cfg.steer_max, steer_rate_max=cfg.steer_rate_max,
+                                  dt=cfg.dt, min_speed=cfg.min_speed).steer
+
     # ------------------------------------------------------------------ step
     def step(self, state: TruckState, ref: Reference) -> tuple[Command, Diagnostics]:
         t0 = time.perf_counter()
@@ -409,19 +420,21 @@ class SkiStuntController:
 
         # Roll law (line 7), or the planar plan / sharp turn before the balance phase
         gains = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)
+        mu_roll = float(mu[2]) if cfg.gp_in_roll_law else 0.0
         if self._phase == "balance":
-            u_roll = roll_law_yaw_rate(
-                p,
-                state.roll,
-                state.roll_rate,
-                state.speed,
-                roll_e,
-                roll_e_dot,
-                roll_e_dd,
-                gains,
-                float(mu[2]),
-                cfg.min_speed,
-            )
+            u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
+            # The residual depends on the steering this very law chooses (the paper's plant:
+            # the true roll gain is J_nom / J_true of the nominal one), so the GP term taken
+            # at the last steer feeds the steer back one cycle late and oscillates. Evaluate
+            # it at the steer the law asks for: a fixed point u = law(mu(steer(u))), a
+            # contraction while the learned gain error is below the nominal gain.
+            if cfg.gp_in_roll_law and not isinstance(self.residual, ZeroResidual):
+                for _ in range(cfg.gp_input_iterations):
+                    st = self._steer_of(state, u_roll, speed)
+                    qq = ResidualQuery.single(state.x_dot, state.y_dot, state.roll, state.roll_rate,
+                                              st, state.speed, (st - state.steer) / cfg.dt)
+                    mu_roll = float(self.residual.predict(qq, variance=False).mean[0, 2])
+                    u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
         elif self._phase == "initiate":
             u_roll = (
                 speed
@@ -435,7 +448,7 @@ class SkiStuntController:
         filter_active, infeasible = False, False
         u_applied = u_roll
         if cfg.use_roll_cbf and self._phase != "four-wheel":
-            drift = roll_drift(p, state.roll) + float(mu[2])
+            drift = roll_drift(p, state.roll) + mu_roll
             gain = roll_gain(p, state.roll, speed)
             iv = roll_input_interval(
                 state.roll,

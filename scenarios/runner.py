@@ -85,7 +85,7 @@ def nominal_params(plant_name: str) -> TruckParams:
 def load_residual(plant_name: str, options: RunOptions) -> ResidualModel | None:
     if not options.use_gp:
         return None
-    from learning.default_gp import residual_for_plant
+    from scenarios.gp_adapter import residual_for_plant
 
     return residual_for_plant(plant_name, options.gp_path)
 

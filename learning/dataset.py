@@ -1,0 +1,159 @@
+"""A residual-learning data set: features, targets and the raw samples they came from.
+
+``ResidualDataset`` is what ``learning.io.save_dataset`` writes and what
+``learning.gp.fit_dataset`` fits. Shapes: ``features`` (N, d), ``targets`` (N, 3) with
+columns ``TARGET_NAMES`` = (x_dd, y_dd, roll_dd) [m/s^2, m/s^2, rad/s^2],
+``samples.data`` (N, len(RAW_COLUMNS)), ``samples.training_wheel`` (N,) bool.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from control.params import TruckParams
+from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
+from learning.residuals import TARGET_NAMES, NominalVariant, check_variant, residual_targets
+from learning.samples import Samples
+
+
+def array_digest(*arrays: np.ndarray) -> str:
+    """sha256 (hex) over dtype, shape and bytes of each array, in order."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualDataset:
+    """Features and residual targets of ``N`` samples (see module docstring for shapes).
+
+    ``nominal_params`` are the ``TruckParams`` the residual was computed against;
+    ``seeds`` the seeds of whatever generated the data; ``model_hash`` identifies the plant
+    model (e.g. sha256 of the MJCF, or ``"analytic-paper"``); ``source`` is free text.
+    """
+
+    feature_set: FeatureSet
+    features: np.ndarray
+    targets: np.ndarray
+    samples: Samples
+    nominal_variant: NominalVariant
+    nominal_params: TruckParams
+    seeds: tuple[int, ...] = ()
+    model_hash: str = ""
+    source: str = ""
+    target_names: tuple[str, ...] = field(default=TARGET_NAMES)
+
+    def __post_init__(self) -> None:
+        n = len(self.samples)
+        check_variant(self.nominal_variant)
+        if self.features.shape != (n, self.feature_set.dim):
+            raise ValueError(
+                f"features shape {self.features.shape} != ({n}, {self.feature_set.dim})"
+            )
+        if self.targets.shape != (n, 3):
+            raise ValueError(f"targets shape {self.targets.shape} != ({n}, 3)")
+        if tuple(self.target_names) != TARGET_NAMES:
+            raise ValueError(f"target_names must be {TARGET_NAMES}, got {self.target_names}")
+        if not (np.all(np.isfinite(self.features)) and np.all(np.isfinite(self.targets))):
+            raise ValueError("features/targets contain NaN or inf")
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    @property
+    def training_wheel(self) -> np.ndarray:
+        return self.samples.training_wheel
+
+    def digest(self) -> str:
+        """Content hash of features, targets and raw samples (the ``data_hash`` of a fit)."""
+        return array_digest(self.features, self.targets, self.samples.data, self.training_wheel)
+
+    def select(self, index: np.ndarray) -> ResidualDataset:
+        """Subset of rows (mask or integer index)."""
+        return ResidualDataset(
+            feature_set=self.feature_set,
+            features=self.features[index],
+            targets=self.targets[index],
+            samples=self.samples.select(index),
+            nominal_variant=self.nominal_variant,
+            nominal_params=self.nominal_params,
+            seeds=self.seeds,
+            model_hash=self.model_hash,
+            source=self.source,
+        )
+
+    def without_training_wheel(self) -> ResidualDataset:
+        """Drop samples where the outrigger touched (its force is in no model)."""
+        return self.select(~self.training_wheel)
+
+    def with_feature_set(self, feature_set: FeatureSet | str) -> ResidualDataset:
+        """Same samples and targets, features rebuilt from the raw columns."""
+        fs = get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
+        return make_dataset(
+            self.samples,
+            self.nominal_params,
+            feature_set=fs,
+            nominal_variant=self.nominal_variant,
+            seeds=self.seeds,
+            model_hash=self.model_hash,
+            source=self.source,
+        )
+
+    def params_dict(self) -> dict[str, float]:
+        return asdict(self.nominal_params)
+
+
+def make_dataset(
+    samples: Samples,
+    nominal_params: TruckParams,
+    *,
+    feature_set: FeatureSet | str = DEFAULT_FEATURE_SET,
+    nominal_variant: NominalVariant = "simplified",
+    seeds: tuple[int, ...] = (),
+    model_hash: str = "",
+    source: str = "",
+) -> ResidualDataset:
+    """A data set of ``samples``: features by ``feature_set.build``, targets by
+    ``learning.residuals.residual_targets`` against ``nominal_params``."""
+    fs = get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
+    return ResidualDataset(
+        feature_set=fs,
+        features=fs.build(samples),
+        targets=residual_targets(nominal_params, samples, nominal_variant),
+        samples=samples,
+        nominal_variant=nominal_variant,
+        nominal_params=nominal_params,
+        seeds=tuple(int(s) for s in seeds),
+        model_hash=model_hash,
+        source=source,
+    )
+
+
+def synthetic_dataset(
+    n: int,
+    seed: int,
+    *,
+    feature_set: FeatureSet | str = DEFAULT_FEATURE_SET,
+    nominal_variant: NominalVariant = "simplified",
+    noise_std: tuple[float, float, float] | None = None,
+) -> ResidualDataset:
+    """Excitation data on the paper's plant (``learning.synthetic``) against the paper's
+    nominal model (J_t = 1): the paper's own GP training setup."""
+    from learning.synthetic import generate_excitation
+
+    samples = generate_excitation(n, seed, noise_std=noise_std)
+    return make_dataset(
+        samples,
+        TruckParams.paper_nominal(),
+        feature_set=feature_set,
+        nominal_variant=nominal_variant,
+        seeds=(seed,),
+        model_hash="analytic-paper",
+        source=f"learning.synthetic.generate_excitation(n={n}, seed={seed}, noise_std={noise_std})",
+    )

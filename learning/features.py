@@ -1,0 +1,138 @@
+"""GP input features as named column lists (DESIGN 2 item 5).
+
+A :class:`FeatureSet` is a name plus an ordered tuple of raw columns (see
+``learning.samples.RAW_COLUMNS``); the feature vector is those raw values, unscaled
+(the GP standardises them itself). Built-in sets:
+
+``causal`` (default, d = 7)
+    xi = [x_dot, y_dot, roll, roll_rate, steer, speed, steer_rate].
+    Only state and input: every entry is known inside an MPC prediction. ``steer_rate`` is
+    the rate of the **applied** steer angle, d steer / dt [rad/s] (the plant's servo output,
+    not the command). Inside the MPC it is computed from the planned steering sequence,
+    ``(steer_k - steer_{k-1}) / dt`` with ``steer_k`` from the planned yaw rate by the inverse
+    of eq 3 and ``steer_{-1}`` the currently applied steer. It is what lets the GP learn the
+    yaw-acceleration roll term the paper drops (DESIGN 2b).
+``causal_no_rate`` (d = 6)
+    The causal set without ``steer_rate`` (ablation: cannot represent the yaw_dd term).
+``paper`` (d = 9)
+    The paper's xi = [x_dot, y_dot, x_dd, y_dd, roll, roll_rate, roll_dd, steer, v].
+    **Leaks the target**: it contains the measured accelerations whose residual is being
+    learned, so the GP can fit the training data almost trivially, and those
+    accelerations are unknown inside the MPC prediction. Kept only to reproduce the paper.
+
+Derivatives with respect to roll. The MPC and the BEM need d mu / d roll. The feature
+Jacobian :meth:`FeatureSet.roll_jacobian` is the *partial* derivative with every other
+column held fixed: x_dot, y_dot (and speed, steer, steer_rate, and in the paper set the
+accelerations) are taken as given inputs, not as functions of roll. For both built-in sets
+this is the unit vector e_roll. A caller whose steer depends on roll (steer from a planned
+u_yaw through eq 3) adds ``grad[:, steer] * d steer / d roll`` itself.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from learning.samples import RAW_COLUMNS, RAW_UNITS, Samples
+
+
+@dataclass(frozen=True)
+class FeatureSet:
+    """An ordered list of raw columns used as GP input. ``dim`` = len(columns)."""
+
+    name: str
+    columns: tuple[str, ...]
+    description: str = ""
+    leaks_target: bool = False
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.columns if c not in RAW_COLUMNS]
+        if unknown:
+            raise ValueError(f"FeatureSet {self.name!r}: unknown columns {unknown}")
+        if len(set(self.columns)) != len(self.columns):
+            raise ValueError(f"FeatureSet {self.name!r}: duplicate columns {self.columns}")
+        if not self.columns:
+            raise ValueError(f"FeatureSet {self.name!r}: no columns")
+
+    @property
+    def dim(self) -> int:
+        return len(self.columns)
+
+    @property
+    def units(self) -> tuple[str, ...]:
+        return tuple(RAW_UNITS[c] for c in self.columns)
+
+    def index(self, column: str) -> int:
+        """Position of ``column`` in the feature vector (``ValueError`` if absent)."""
+        try:
+            return self.columns.index(column)
+        except ValueError:
+            raise ValueError(f"feature set {self.name!r} has no column {column!r}") from None
+
+    def build(self, samples: Samples) -> np.ndarray:
+        """Feature matrix, shape ``(N, dim)``, float64."""
+        return np.column_stack([samples[c] for c in self.columns]).astype(np.float64, copy=False)
+
+    def build_from_columns(self, columns: Mapping[str, np.ndarray | float]) -> np.ndarray:
+        """Feature matrix ``(N, dim)`` from named ``(N,)`` arrays (or scalars) holding at least
+        this set's columns (extra names are ignored). One query point gives ``(1, dim)``."""
+        missing = [c for c in self.columns if c not in columns]
+        if missing:
+            raise KeyError(f"feature set {self.name!r} needs columns {missing}")
+        cols = np.broadcast_arrays(
+            *[np.asarray(columns[c], dtype=np.float64) for c in self.columns]
+        )
+        return np.column_stack([np.atleast_1d(c) for c in cols])
+
+    def vector(self, **values: float) -> np.ndarray:
+        """One feature vector, shape ``(dim,)``, from keyword values (e.g. inside the MPC)."""
+        try:
+            return np.array([values[c] for c in self.columns], dtype=np.float64)
+        except KeyError as exc:
+            raise KeyError(f"feature set {self.name!r} needs column {exc.args[0]!r}") from None
+
+    def roll_jacobian(self) -> np.ndarray:
+        """d xi / d roll, shape ``(dim,)``: the unit vector at ``roll`` (others held fixed)."""
+        e = np.zeros(self.dim)
+        if "roll" in self.columns:
+            e[self.index("roll")] = 1.0
+        return e
+
+
+CAUSAL = FeatureSet(
+    name="causal",
+    columns=("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed", "steer_rate"),
+    description="state and applied input incl. applied steer rate; computable inside the MPC",
+)
+CAUSAL_NO_RATE = FeatureSet(
+    name="causal_no_rate",
+    columns=("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed"),
+    description="causal set without steer_rate (cannot represent the yaw_dd roll term)",
+)
+PAPER = FeatureSet(
+    name="paper",
+    columns=("x_dot", "y_dot", "x_dd", "y_dd", "roll", "roll_rate", "roll_dd", "steer", "speed"),
+    description="the paper's 9-D xi; contains the measured accelerations (leaks the target)",
+    leaks_target=True,
+)
+
+FEATURE_SETS: dict[str, FeatureSet] = {fs.name: fs for fs in (CAUSAL, CAUSAL_NO_RATE, PAPER)}
+DEFAULT_FEATURE_SET = CAUSAL
+
+
+def get_feature_set(name: str) -> FeatureSet:
+    """Built-in feature set by name (``ValueError`` naming the known ones otherwise)."""
+    try:
+        return FEATURE_SETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown feature set {name!r}; known: {', '.join(FEATURE_SETS)}"
+        ) from None
+
+
+def build_features(feature_set: FeatureSet | str, samples: Samples) -> np.ndarray:
+    """Feature matrix ``(N, d)`` of ``samples`` for ``feature_set`` (object or name)."""
+    fs = get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
+    return fs.build(samples)

@@ -1,0 +1,400 @@
+"""Fast numpy predictor for a :class:`learning.gp.ResidualGP`, with cached factors.
+
+For a feature vector xi (d,) [feature units], per output o (see ``learning.gp``):
+
+    z        = (xi - x_mean) / x_scale
+    k_o      = s2_o exp(-1/2 sum_i (z_i - Z_ji)^2 / l_oi^2),  j = 1..N          (N,)
+    mean_o   = y_mean_o + y_scale_o k_o^T alpha_o
+    var_o    = y_scale_o^2 (s2_o - k_o^T K_o^-1 k_o)     latent f; + y_scale_o^2 n2_o if
+                                                           ``include_noise`` (sklearn's std^2)
+    d mean_o / d xi_i = y_scale_o / x_scale_i  sum_j alpha_oj k_oj (Z_ji - z_i) / l_oi^2
+    d var_o  / d xi_i = -2 y_scale_o^2 / x_scale_i  sum_j w_oj k_oj (Z_ji - z_i) / l_oi^2,
+                        w_o = K_o^-1 k_o
+
+The squared distances are evaluated for all three outputs in one matrix product,
+||z - Z_j||^2_W = z^T W z - 2 (Z W)_j z + (Z W Z^T)_jj, with Z W and the last term cached.
+
+Variance modes (``variance=``):
+
+``"exact"`` (default)
+    k^T K^-1 k = ||v||^2 with L v = k, a BLAS triangular solve with the model's Cholesky
+    factor (dtrsv for one point, dtrsm for a batch), as scikit-learn computes it. An
+    explicit K^-1 would be no faster (both are memory bound) and loses ~cond(K) eps, which
+    shows when n2 << s2 (near-noiseless residuals: cond(K) ~ 1e9). Each query reads half of
+    every factor (3 x 4 MB at N = 1000), ~0.2 ms per output here; a batch of H points
+    (:meth:`ResidualPredictor.predict_batch`) reads them once.
+``"lowrank"``
+    K = U diag(lam) U^T (lam = s_i + n2 + jitter, s_i the noise-free eigenvalues) truncated
+    to the r leading eigenpairs: k^T K^-1 k ~ sum_{i<=r} (u_i^T k)^2 / lam_i. Every dropped
+    term is >= 0, so the approximate variance is never below the exact one (conservative),
+    and since sum_i (u_i^T k)^2 / s_i <= s2 (noise-free posterior variance >= 0) the
+    over-estimate is bounded:
+        0 <= var_lowrank - var_exact <= y_scale^2 s2 max_{i>r} s_i / lam_i.
+    r is the smallest rank with that bound <= ``lowrank_tol`` * y_scale^2 s2 (per output);
+    ``variance_error_bound`` reports it. The bound is a worst case: on the paper GP
+    (N = 1000) the largest actual over-estimate on 300 held-out points was below 1e-7 of it. When the noise is tiny the rank approaches
+    N and this mode stops paying; an output whose rank would exceed N/2 stays exact.
+    Construction costs an eigendecomposition per output (~1 s at N = 1000, one thread).
+
+Measured here (N = 1000, d = 7, 3 outputs, one BLAS thread, shared 2-core VM; median per
+call, ``benchmark_predictor``): mean 43-57 us, mean + d mean/d xi 95-125 us, mean + exact
+variance 0.71-0.79 ms, the same in a batch of H = 15 0.27-0.28 ms per point; low rank
+(r ~ 210-245 at ``lowrank_tol`` = 1e-3) 0.34-0.41 ms single, 0.13-0.15 ms per point batched.
+The variance is memory bound (bytes of factor read per query), so only fewer bytes help.
+
+:class:`ZeroResidual` has the same interface and predicts exactly zero (runs without a GP).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
+from scipy.linalg import blas
+
+from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
+from learning.gp import ResidualGP
+from learning.residuals import TARGET_NAMES
+
+VarianceMode = Literal["exact", "lowrank"]
+
+_trsv = blas.dtrsv
+_trsm = blas.dtrsm
+
+
+@dataclass(frozen=True, eq=False)
+class Prediction:
+    """GP prediction in target units. For one query (d,): ``mean``, ``variance`` (3,),
+    ``mean_grad``, ``variance_grad`` (3, d); for n queries (n, d): (n, 3) and (n, 3, d).
+    Gradients are None unless requested. ``variance`` includes the observation noise only
+    if requested (``include_noise=True``)."""
+
+    mean: np.ndarray
+    variance: np.ndarray
+    mean_grad: np.ndarray | None = None
+    variance_grad: np.ndarray | None = None
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(self.variance)
+
+
+class ResidualModel(Protocol):
+    """What the controller needs from a residual model (GP or zero)."""
+
+    feature_set: FeatureSet
+
+    def mean(self, features: np.ndarray) -> np.ndarray: ...
+
+    def predict(
+        self,
+        features: np.ndarray,
+        *,
+        include_noise: bool = False,
+        mean_grad: bool = False,
+        variance_grad: bool = False,
+    ) -> Prediction: ...
+
+    def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def mean_grad_roll(self, features: np.ndarray) -> np.ndarray: ...
+
+
+def _as_2d(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
+    x = np.asarray(features, dtype=np.float64)
+    single = x.ndim == 1
+    X = x[None, :] if single else x
+    if X.ndim != 2 or X.shape[1] != d:
+        raise ValueError(f"features must have shape ({d},) or (n, {d}), got {x.shape}")
+    return X, single
+
+
+class ResidualPredictor:
+    """Cached evaluator of a :class:`ResidualGP` (see module docstring for the maths).
+
+    Methods never mutate the predictor. Construction is cheap for ``"exact"`` (views of the
+    model's arrays plus the cached Z W) and O(N^3) for ``"lowrank"`` (an eigendecomposition
+    per output, ~1-2 s at N = 1000).
+    """
+
+    def __init__(
+        self, model: ResidualGP, *, variance: VarianceMode = "exact", lowrank_tol: float = 1e-3
+    ) -> None:
+        if variance not in ("exact", "lowrank"):
+            raise ValueError(f"variance must be 'exact' or 'lowrank', got {variance!r}")
+        self.model = model
+        self.feature_set: FeatureSet = get_feature_set(model.feature_set)
+        self.variance_mode: VarianceMode = variance
+        n, d = model.x_train.shape
+        self.n_train, self.dim = n, d
+        self.output_names: tuple[str, ...] = TARGET_NAMES
+        self._x_mean = model.x_mean.copy()
+        self._inv_x_scale = 1.0 / model.x_scale
+        self._y_mean = model.y_mean.copy()
+        self._y_scale = model.y_scale.copy()
+        self._s2 = model.signal_variance.copy()
+        self._Z = np.ascontiguousarray(model.x_train)
+        w = 1.0 / model.length_scales**2  # (3, d) diagonal of W per output
+        self._w = w
+        self._half_w = 0.5 * w
+        # Stacked (3N, d): row block o is Z W_o, so one product gives all three outputs.
+        self._ZW = np.ascontiguousarray(np.concatenate([self._Z * w[o] for o in range(3)]))
+        self._half_zwz = np.concatenate([0.5 * np.sum(self._Z**2 * w[o], axis=1) for o in range(3)])
+        self._alpha = np.ascontiguousarray(model.alpha)  # (3, N)
+        self._alpha_s2 = self._alpha * self._s2[:, None]  # folds s2 into alpha: k = s2 e
+        self.noise_variance = model.noise_variance_physical()  # (3,) target units^2
+        self._var_scale = self._y_scale**2
+        # Per output either the Cholesky factor, as the F-contiguous upper factor L^T that the
+        # BLAS triangular solvers read without a copy (exact), or the low-rank projection
+        # P = diag(lam^-1/2) U_r^T. The exact path solves L v = k like scikit-learn does:
+        # an explicit K^-1 loses ~cond(K) eps, which is visible when n2 << s2.
+        self._chol_t: list[np.ndarray | None] = [None, None, None]
+        self._proj: list[np.ndarray | None] = [None, None, None]
+        self.lowrank_rank = np.full(3, n)
+        self.variance_error_bound = np.zeros(3)  # target units^2, upper bound (lowrank only)
+        for o in range(3):
+            L = np.ascontiguousarray(model.chol[o])
+            if variance == "lowrank":
+                lam, U = np.linalg.eigh(L @ L.T)
+                lam, U = lam[::-1], U[:, ::-1]  # descending
+                s = np.maximum(lam - (model.noise_variance[o] + model.jitter), 0.0)
+                ratio = s / lam  # s_i / lam_i, non-increasing
+                # r = smallest rank whose first dropped ratio (ratio[r]) is <= tol
+                ok = np.nonzero(ratio <= lowrank_tol)[0]
+                r = int(ok[0]) if ok.size else n
+                if r < n // 2:  # otherwise the triangular solve is about as cheap
+                    self._proj[o] = np.ascontiguousarray((U[:, :r] / np.sqrt(lam[:r])).T)
+                    self.lowrank_rank[o] = r
+                    self.variance_error_bound[o] = self._var_scale[o] * self._s2[o] * ratio[r]
+                    continue
+            self._chol_t[o] = L.T  # F-contiguous view, upper triangular
+        self._roll_jac = self.feature_set.roll_jacobian()
+
+    # -- core -----------------------------------------------------------------------------
+    def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Standardised queries Zq (n, d) and unscaled kernel factors E (3, N, n): k = s2 E."""
+        Zq = (X - self._x_mean) * self._inv_x_scale
+        n_q = Zq.shape[0]
+        cross = self._ZW @ Zq.T  # (3N, n)
+        arg = cross.reshape(3, self.n_train, n_q)
+        arg -= self._half_zwz.reshape(3, self.n_train, 1)
+        arg -= ((Zq * Zq) @ self._half_w.T).T[:, None, :]
+        np.minimum(arg, 0.0, out=arg)  # squared distances are >= 0; clip round-off
+        return Zq, np.exp(arg, out=arg)
+
+    def _reduction(self, E: np.ndarray, need_w: bool) -> tuple[np.ndarray, list[np.ndarray | None]]:
+        """q_o = k_o^T K_o^-1 k_o (3, n) and, if ``need_w``, w_o = K_o^-1 k_o (N, n)."""
+        n_q = E.shape[2]
+        q = np.empty((3, n_q))
+        ws: list[np.ndarray | None] = [None, None, None]
+        for o in range(3):
+            P = self._proj[o]
+            if P is not None:
+                pk = P @ E[o]  # (r, n), unscaled k
+                q[o] = self._s2[o] ** 2 * np.einsum("rn,rn->n", pk, pk)
+                if need_w:
+                    ws[o] = (P.T @ pk) * self._s2[o]
+                continue
+            LT = self._chol_t[o]
+            if n_q == 1:
+                k = E[o, :, 0] * self._s2[o]
+                v = _trsv(LT, k, lower=0, trans=1)  # L v = k
+                q[o, 0] = v @ v
+                if need_w:
+                    ws[o] = _trsv(LT, v, lower=0, trans=0)[:, None]  # L^T w = v
+            else:
+                k = np.asfortranarray(E[o] * self._s2[o])
+                v = _trsm(1.0, LT, k, side=0, lower=0, trans_a=1)  # L V = K
+                q[o] = np.einsum("jn,jn->n", v, v)
+                if need_w:
+                    ws[o] = _trsm(1.0, LT, v, side=0, lower=0, trans_a=0)
+        return q, ws
+
+    def _grad(self, coef: np.ndarray, Zq: np.ndarray, o: int) -> np.ndarray:
+        """sum_j coef_jn (Z_j - z_n) W_o  for coef (N, n) -> (n, d), standardised units."""
+        return (coef.T @ self._Z - coef.sum(axis=0)[:, None] * Zq) * self._w[o]
+
+    # -- public ---------------------------------------------------------------------------
+    def mean(self, features: np.ndarray) -> np.ndarray:
+        """Mean residual [x_dd, y_dd, roll_dd]: (3,) for (d,) input, (n, 3) for (n, d)."""
+        X, single = _as_2d(features, self.dim)
+        _, E = self._kernel(X)
+        m = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        return m[0] if single else m
+
+    def predict(
+        self,
+        features: np.ndarray,
+        *,
+        include_noise: bool = False,
+        mean_grad: bool = False,
+        variance_grad: bool = False,
+    ) -> Prediction:
+        """Mean, variance and optional gradients w.r.t. the features (see :class:`Prediction`)."""
+        X, single = _as_2d(features, self.dim)
+        Zq, E = self._kernel(X)
+        n_q = X.shape[0]
+        mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        q, ws = self._reduction(E, variance_grad)
+        var = np.maximum(self._s2[:, None] - q, 0.0).T * self._var_scale  # (n, 3)
+        if include_noise:
+            var = var + self.noise_variance
+        mg = vg = None
+        if mean_grad:
+            mg = np.empty((n_q, 3, self.dim))
+            for o in range(3):
+                coef = E[o] * self._alpha_s2[o][:, None]
+                mg[:, o, :] = self._grad(coef, Zq, o) * (self._y_scale[o] * self._inv_x_scale)
+        if variance_grad:
+            vg = np.empty((n_q, 3, self.dim))
+            for o in range(3):
+                coef = E[o] * self._s2[o] * ws[o]  # type: ignore[operator]
+                g = -2.0 * self._grad(coef, Zq, o) * (self._var_scale[o] * self._inv_x_scale)
+                # where the variance is clipped at zero its gradient is zero too
+                g[(self._s2[o] - q[o]) <= 0.0] = 0.0
+                vg[:, o, :] = g
+        if single:
+            return Prediction(
+                mean[0], var[0], None if mg is None else mg[0], None if vg is None else vg[0]
+            )
+        return Prediction(mean, var, mg, vg)
+
+    def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
+        """:meth:`predict` for an (H, d) block, e.g. the MPC horizon (one matrix product)."""
+        X = np.asarray(features, dtype=np.float64)
+        if X.ndim != 2:
+            raise ValueError(f"predict_batch needs (H, {self.dim}) features, got {X.shape}")
+        return self.predict(X, **kwargs)
+
+    def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, d mean / d features): (3,), (3, d) for one query; (n, 3), (n, 3, d) for n.
+        Skips the variance, so it costs about twice :meth:`mean`."""
+        X, single = _as_2d(features, self.dim)
+        Zq, E = self._kernel(X)
+        mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        mg = np.empty((X.shape[0], 3, self.dim))
+        for o in range(3):
+            coef = E[o] * self._alpha_s2[o][:, None]
+            mg[:, o, :] = self._grad(coef, Zq, o) * (self._y_scale[o] * self._inv_x_scale)
+        return (mean[0], mg[0]) if single else (mean, mg)
+
+    def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
+        """d mean / d roll (3,) [target units / rad] with the other features held fixed
+        (``FeatureSet.roll_jacobian``); (n, 3) for (n, d) input."""
+        _, g = self.mean_and_grad(features)
+        return g @ self._roll_jac
+
+
+class ZeroResidual:
+    """A residual model that predicts zero mean, zero variance and zero gradients."""
+
+    def __init__(self, feature_set: FeatureSet | str = DEFAULT_FEATURE_SET) -> None:
+        self.feature_set: FeatureSet = (
+            get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
+        )
+        self.dim = self.feature_set.dim
+        self.output_names: tuple[str, ...] = TARGET_NAMES
+        self.noise_variance = np.zeros(3)
+        self.variance_mode = "zero"
+
+    def mean(self, features: np.ndarray) -> np.ndarray:
+        X, single = _as_2d(features, self.dim)
+        return np.zeros(3) if single else np.zeros((X.shape[0], 3))
+
+    def predict(
+        self,
+        features: np.ndarray,
+        *,
+        include_noise: bool = False,
+        mean_grad: bool = False,
+        variance_grad: bool = False,
+    ) -> Prediction:
+        X, single = _as_2d(features, self.dim)
+        lead = () if single else (X.shape[0],)
+        grad = np.zeros((*lead, 3, self.dim))
+        return Prediction(
+            np.zeros((*lead, 3)),
+            np.zeros((*lead, 3)),
+            grad if mean_grad else None,
+            grad.copy() if variance_grad else None,
+        )
+
+    def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
+        return self.predict(np.asarray(features), **kwargs)
+
+    def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = self.predict(features, mean_grad=True)
+        assert p.mean_grad is not None
+        return p.mean, p.mean_grad
+
+    def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
+        X, single = _as_2d(features, self.dim)
+        return np.zeros(3) if single else np.zeros((X.shape[0], 3))
+
+
+def benchmark_predictor(
+    model: ResidualGP | ResidualPredictor,
+    n_queries: int = 2000,
+    *,
+    horizon: int = 15,
+    seed: int = 0,
+    variance: VarianceMode = "exact",
+) -> dict[str, float]:
+    """Median wall time per call [microseconds] on one BLAS thread (threadpoolctl).
+
+    Queries are training inputs perturbed by 0.1 standard deviation (realistic distances),
+    three outputs each. Keys, one point per call: ``mean_us``, ``mean_grad_us`` (mean +
+    d mean / d xi), ``mean_var_us`` (mean + latent variance), ``mean_var_grad_us`` (all
+    three); ``horizon`` points per call (:meth:`ResidualPredictor.predict_batch`):
+    ``batch_mean_var_us``, ``batch_mean_var_grad_us`` and their ``..._per_point_us``;
+    plus ``n_train``, ``horizon``, ``n_queries``, ``lowrank_rank_max``.
+    """
+    from threadpoolctl import threadpool_limits
+
+    pred = (
+        model
+        if isinstance(model, ResidualPredictor)
+        else ResidualPredictor(model, variance=variance)
+    )
+    gp = pred.model
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, gp.n_train, n_queries)
+    Zq = gp.x_train[idx] + 0.1 * rng.standard_normal((n_queries, gp.dim))
+    Xq = Zq * gp.x_scale + gp.x_mean
+    n_batches = max(1, n_queries // horizon)
+    Xb = [Xq[i * horizon : (i + 1) * horizon] for i in range(n_batches)]
+    Xb = [b for b in Xb if b.shape[0] == horizon] or [Xq[:horizon]]
+
+    def median_us(fn: Any, args: list[np.ndarray]) -> float:
+        for a in args[:20]:  # warm caches and the allocator
+            fn(a)
+        ts = np.empty(len(args))
+        for i, a in enumerate(args):
+            t0 = time.perf_counter()
+            fn(a)
+            ts[i] = time.perf_counter() - t0
+        return float(np.median(ts) * 1e6)
+
+    # One thread: on a shared 2-core machine two BLAS threads made the variance 20x slower
+    # (DESIGN 2c), and the control loop runs pinned the same way.
+    with threadpool_limits(limits=1):
+        rows = list(Xq)
+        out = {
+            "mean_us": median_us(pred.mean, rows),
+            "mean_grad_us": median_us(pred.mean_and_grad, rows),
+            "mean_var_us": median_us(lambda x: pred.predict(x), rows),
+            "mean_var_grad_us": median_us(lambda x: pred.predict(x, mean_grad=True), rows),
+            "batch_mean_var_us": median_us(lambda b: pred.predict_batch(b), Xb),
+            "batch_mean_var_grad_us": median_us(
+                lambda b: pred.predict_batch(b, mean_grad=True), Xb
+            ),
+        }
+    out["batch_mean_var_per_point_us"] = out["batch_mean_var_us"] / horizon
+    out["batch_mean_var_grad_per_point_us"] = out["batch_mean_var_grad_us"] / horizon
+    out["n_train"] = float(gp.n_train)
+    out["horizon"] = float(horizon)
+    out["n_queries"] = float(n_queries)
+    out["lowrank_rank_max"] = float(np.max(pred.lowrank_rank))
+    return out

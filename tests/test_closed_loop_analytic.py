@@ -1,0 +1,73 @@
+"""Closed-loop properties on the paper's analytic plant (no GP: the learning tests cover
+the GP; these runs must not depend on a 40 s fit)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios.runner import RunOptions, run_scenario
+from scenarios.spec import load_scenario
+
+pytestmark = pytest.mark.slow
+
+
+def _run(tmp_path: Path, name: str, *overrides: str, cbf: bool = True, seed: int = 0):
+    spec = load_scenario(name, list(overrides))
+    opts = RunOptions(plant="analytic", seed=seed, out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}",
+                      use_cbf=cbf, use_gp=False, plots=False)
+    return spec, run_scenario(spec, opts)
+
+
+@pytest.mark.parametrize("horizon", [1, 5, 10, 15])
+def test_paper_a_reaches_goal_without_touching_obstacle(tmp_path: Path, horizon: int) -> None:
+    spec, rec = _run(tmp_path, "paper-a", f"controller.horizon={horizon}")
+    s = rec.summary
+    assert s["reached_goal"] and not s["collided"] and not s["rolled_over"]
+    # distance from C2 to the obstacle EDGE along the whole run
+    tr = rec.trajectory
+    ob = spec.obstacles[0]
+    clearance = np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius
+    assert clearance.min() > 0
+    assert s["min_clearance_m"] == pytest.approx(clearance.min(), abs=1e-9)
+    assert (rec.out_dir / "summary.json").exists()
+
+
+def test_no_cbf_drives_through_the_obstacle(tmp_path: Path) -> None:
+    _, rec = _run(tmp_path, "paper-a", cbf=False)
+    assert rec.summary["collided"] and not rec.success
+
+
+def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path) -> None:
+    """Head-on start: the truck turns LEFT (obstacle on its right), by design not round-off."""
+    spec, rec = _run(tmp_path, "paper-a")
+    tr = rec.trajectory
+    ob = spec.obstacles[0]
+    # signed side of the path relative to the start->goal line: left of it is positive
+    i = int(np.argmin(np.hypot(tr["x"] - ob.x, tr["y"] - ob.y)))
+    d = np.array([tr["x"][i] - ob.x, tr["y"][i] - ob.y])
+    heading = np.array([math.cos(math.radians(45)), math.sin(math.radians(45))])
+    assert heading[0] * d[1] - heading[1] * d[0] > 0
+
+
+def test_same_seed_same_run(tmp_path: Path) -> None:
+    _, a = _run(tmp_path / "a", "paper-a", "controller.horizon=5")
+    _, b = _run(tmp_path / "b", "paper-a", "controller.horizon=5")
+    for key in ("x", "y", "roll", "cmd_steer"):
+        np.testing.assert_array_equal(a.trajectory[key], b.trajectory[key])
+
+
+def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path) -> None:
+    spec, rec = _run(tmp_path, "paper-c")
+    tr = rec.trajectory
+    lifted = tr["two_wheel"].astype(bool)
+    assert lifted.any()
+    roll_max = math.radians(spec.safety.roll_max_deg)
+    assert tr["roll"][lifted].max() <= roll_max + math.radians(0.5)
+    assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
+    _, free = _run(tmp_path, "paper-c", "safety.roll_cbf=false")
+    assert free.trajectory["roll"].max() > roll_max + math.radians(3.0)
+    assert np.abs(free.trajectory["roll_rate"]).max() > math.radians(spec.safety.roll_rate_max_deg_s)
