@@ -278,16 +278,41 @@ class SkiStuntController:
             r = bem_newton(self.p, speed, u_yaw, res) if res else bem_newton(self.p, speed, u_yaw)
         return r.roll_e, r.iterations
 
-    def _roll_law(self, state: TruckState, roll_e: float, roll_e_dot: float, roll_e_dd: float,
-                  gains, mu_roll: float) -> float:  # type: ignore[no-untyped-def]
-        return roll_law_yaw_rate(self.p, state.roll, state.roll_rate, state.speed, roll_e,
-                                 roll_e_dot, roll_e_dd, gains, mu_roll, self.cfg.min_speed)
+    def _roll_law(
+        self,
+        state: TruckState,
+        roll_e: float,
+        roll_e_dot: float,
+        roll_e_dd: float,
+        gains,
+        mu_roll: float,
+    ) -> float:  # type: ignore[no-untyped-def]
+        return roll_law_yaw_rate(
+            self.p,
+            state.roll,
+            state.roll_rate,
+            state.speed,
+            roll_e,
+            roll_e_dot,
+            roll_e_dd,
+            gains,
+            mu_roll,
+            self.cfg.min_speed,
+        )
 
     def _steer_of(self, state: TruckState, u_yaw: float, speed: float) -> float:
         cfg = self.cfg
-        return steer_for_yaw_rate(self.p, u_yaw, speed, state.roll, self._steer_cmd_prev,
-                                  steer_max=cfg.steer_max, steer_rate_max=cfg.steer_rate_max,
-                                  dt=cfg.dt, min_speed=cfg.min_speed).steer
+        return steer_for_yaw_rate(
+            self.p,
+            u_yaw,
+            speed,
+            state.roll,
+            self._steer_cmd_prev,
+            steer_max=cfg.steer_max,
+            steer_rate_max=cfg.steer_rate_max,
+            dt=cfg.dt,
+            min_speed=cfg.min_speed,
+        ).steer
 
     # ------------------------------------------------------------------ step
     def step(self, state: TruckState, ref: Reference) -> tuple[Command, Diagnostics]:
@@ -431,8 +456,15 @@ class SkiStuntController:
             if cfg.gp_in_roll_law and not isinstance(self.residual, ZeroResidual):
                 for _ in range(cfg.gp_input_iterations):
                     st = self._steer_of(state, u_roll, speed)
-                    qq = ResidualQuery.single(state.x_dot, state.y_dot, state.roll, state.roll_rate,
-                                              st, state.speed, (st - state.steer) / cfg.dt)
+                    qq = ResidualQuery.single(
+                        state.x_dot,
+                        state.y_dot,
+                        state.roll,
+                        state.roll_rate,
+                        st,
+                        state.speed,
+                        (st - state.steer) / cfg.dt,
+                    )
                     mu_roll = float(self.residual.predict(qq, variance=False).mean[0, 2])
                     u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
         elif self._phase == "initiate":

@@ -24,7 +24,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from control.controller import SkiStuntController
-from scenarios.runner import load_residual, make_plant, nominal_params, RunOptions
+from scenarios.runner import RunOptions, load_residual, make_plant, nominal_params
 from scenarios.spec import (
     controller_config,
     controller_reference,
@@ -38,11 +38,15 @@ DEFAULT_HORIZONS = (1, 5, 10, 15)
 
 
 def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -> dict[str, float]:
-    spec = load_scenario("paper-a", [f"controller.horizon={horizon}", f"controller.backend=\"{backend}\""])
+    spec = load_scenario(
+        "paper-a", [f"controller.horizon={horizon}", f'controller.backend="{backend}"']
+    )
     opts = RunOptions(plant="analytic", seed=0, out_dir=None, use_gp=True)  # type: ignore[arg-type]
     residual = load_residual("analytic", opts)
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
-    ctl = SkiStuntController(nominal_params("analytic"), cfg, obstacles(spec), residual, initiation_plan(spec))
+    ctl = SkiStuntController(
+        nominal_params("analytic"), cfg, obstacles(spec), residual, initiation_plan(spec)
+    )
     ref = controller_reference(spec)
     times: list[float] = []
     solve: list[float] = []
@@ -85,14 +89,19 @@ def main(args: Any) -> int:
             out["cycle_ms"][f"H{h}"] = row
             if not args.json:
                 c, x = row["clarabel"], row["cvxpy"]
-                print(f"H = {h:2d}  fast path median {c['median']:6.2f} ms  p95 {c['p95']:6.2f}   "
-                      f"cvxpy median {x['median']:6.2f} ms  p95 {x['p95']:6.2f}   ratio {row['cvxpy_over_clarabel']:4.1f}",
-                      file=sys.stderr)
+                print(
+                    f"H = {h:2d}  fast path median {c['median']:6.2f} ms  p95 {c['p95']:6.2f}   "
+                    f"cvxpy median {x['median']:6.2f} ms  p95 {x['p95']:6.2f}   ratio {row['cvxpy_over_clarabel']:4.1f}",
+                    file=sys.stderr,
+                )
         from twin.bench import real_time_factor
 
         out["twin_rtf"] = real_time_factor()
         out["twin_rtf_cpu"] = real_time_factor(clock="cpu")
         if not args.json:
-            print(f"twin real-time factor (wall) {out['twin_rtf']:.1f}, (cpu) {out['twin_rtf_cpu']:.1f}", file=sys.stderr)
+            print(
+                f"twin real-time factor (wall) {out['twin_rtf']:.1f}, (cpu) {out['twin_rtf_cpu']:.1f}",
+                file=sys.stderr,
+            )
     print(json.dumps(out))
     return 0

@@ -34,7 +34,9 @@ class GPResidual:
         self.columns = predictor.feature_set.columns
         bad = [c for c in self.columns if c.endswith("_dd")]
         if bad:
-            raise ValueError(f"the GP's feature set needs accelerations {bad}; the controller cannot supply them (use the causal set)")
+            raise ValueError(
+                f"the GP's feature set needs accelerations {bad}; the controller cannot supply them (use the causal set)"
+            )
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
         return np.column_stack([np.asarray(getattr(q, c), dtype=float) for c in self.columns])
@@ -48,7 +50,9 @@ class GPResidual:
         else:  # the BEM's Newton steps need no variance: skip the triangular solves
             mean, grad = self.predictor.mean_and_grad(x)
             var = np.zeros_like(mean)
-        return ResidualPrediction(np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(grad @ jac))
+        return ResidualPrediction(
+            np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(grad @ jac)
+        )
 
 
 def cache_dir() -> Path:

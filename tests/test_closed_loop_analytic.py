@@ -17,8 +17,14 @@ pytestmark = pytest.mark.slow
 
 def _run(tmp_path: Path, name: str, *overrides: str, cbf: bool = True, seed: int = 0):
     spec = load_scenario(name, list(overrides))
-    opts = RunOptions(plant="analytic", seed=seed, out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}",
-                      use_cbf=cbf, use_gp=False, plots=False)
+    opts = RunOptions(
+        plant="analytic",
+        seed=seed,
+        out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}",
+        use_cbf=cbf,
+        use_gp=False,
+        plots=False,
+    )
     return spec, run_scenario(spec, opts)
 
 
@@ -70,4 +76,6 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path) -> None:
     assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
     _, free = _run(tmp_path, "paper-c", "safety.roll_cbf=false")
     assert free.trajectory["roll"].max() > roll_max + math.radians(3.0)
-    assert np.abs(free.trajectory["roll_rate"]).max() > math.radians(spec.safety.roll_rate_max_deg_s)
+    assert np.abs(free.trajectory["roll_rate"]).max() > math.radians(
+        spec.safety.roll_rate_max_deg_s
+    )

@@ -18,7 +18,14 @@ from control.barriers import (
     roll_rate_barrier,
 )
 from control.bem import bem_gradient, bem_newton
-from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, closed_loop_step, mpc_shape
+from control.mpc import (
+    MpcObstacle,
+    MpcProblem,
+    RollLoopModel,
+    build_mpc_qp,
+    closed_loop_step,
+    mpc_shape,
+)
 from control.params import TruckParams
 from control.qp import ClarabelQP, CvxpyQP
 
@@ -65,14 +72,22 @@ def test_steer_yaw_rate_round_trip() -> None:
 
 
 def test_closed_loop_step_jacobians_match_fd() -> None:
-    m = RollLoopModel(kp=35, kd=12, k_gravity=42.8, k_steer=4.36, gravity=9.81, roll_mu=0.1, roll_e_offset=0.01)
+    m = RollLoopModel(
+        kp=35, kd=12, k_gravity=42.8, k_steer=4.36, gravity=9.81, roll_mu=0.1, roll_e_offset=0.01
+    )
     s0 = np.array([1.0, 2.0, 1.5, 1.8, 0.05, 0.2])
     u0 = np.array([0.1, 0.3])
     off = np.array([0.05, -0.02])
     lin = closed_loop_step(s0, u0, off, m, 0.02)
-    np.testing.assert_allclose(lin.a_mat, fd(lambda s: closed_loop_step(s, u0, off, m, 0.02).s_next, s0), atol=1e-7)
-    np.testing.assert_allclose(lin.b_mat, fd(lambda u: closed_loop_step(s0, u, off, m, 0.02).s_next, u0), atol=1e-7)
-    np.testing.assert_allclose(lin.da_ds, fd(lambda s: closed_loop_step(s, u0, off, m, 0.02).accel, s0), atol=1e-6)
+    np.testing.assert_allclose(
+        lin.a_mat, fd(lambda s: closed_loop_step(s, u0, off, m, 0.02).s_next, s0), atol=1e-7
+    )
+    np.testing.assert_allclose(
+        lin.b_mat, fd(lambda u: closed_loop_step(s0, u, off, m, 0.02).s_next, u0), atol=1e-7
+    )
+    np.testing.assert_allclose(
+        lin.da_ds, fd(lambda s: closed_loop_step(s, u0, off, m, 0.02).accel, s0), atol=1e-6
+    )
 
 
 def test_closed_loop_roll_prediction_counter_steers() -> None:
@@ -91,14 +106,22 @@ def test_obstacle_hocbf_gradients_match_fd() -> None:
     u0 = np.array([0.2, 0.3])
     off = np.array([0.05, 0.1])
     lin = obstacle_hocbf(p0, u0, off, c, 3.0, gains)
-    np.testing.assert_allclose(lin.d_p, fd(lambda p: obstacle_hocbf(p, u0, off, c, 3.0, gains).value, p0), atol=1e-5)
-    np.testing.assert_allclose(lin.d_u, fd(lambda u: obstacle_hocbf(p0, u, off, c, 3.0, gains).value, u0), atol=1e-6)
+    np.testing.assert_allclose(
+        lin.d_p, fd(lambda p: obstacle_hocbf(p, u0, off, c, 3.0, gains).value, p0), atol=1e-5
+    )
+    np.testing.assert_allclose(
+        lin.d_u, fd(lambda u: obstacle_hocbf(p0, u, off, c, 3.0, gains).value, u0), atol=1e-6
+    )
 
 
 def test_obstacle_barrier_is_positive_outside() -> None:
     gains = HocbfGains.from_poles(1.0, 2.0)
-    far = obstacle_hocbf(np.array([0.0, 0.0, 1.0, 0.0]), np.zeros(2), np.zeros(2), np.array([10.0, 0.0]), 3.0, gains)
-    inside = obstacle_hocbf(np.array([9.0, 0.0, 1.0, 0.0]), np.zeros(2), np.zeros(2), np.array([10.0, 0.0]), 3.0, gains)
+    far = obstacle_hocbf(
+        np.array([0.0, 0.0, 1.0, 0.0]), np.zeros(2), np.zeros(2), np.array([10.0, 0.0]), 3.0, gains
+    )
+    inside = obstacle_hocbf(
+        np.array([9.0, 0.0, 1.0, 0.0]), np.zeros(2), np.zeros(2), np.array([10.0, 0.0]), 3.0, gains
+    )
     assert far.h > 0 > inside.h
 
 
@@ -106,8 +129,14 @@ def test_head_on_singularity_has_no_yaw_authority() -> None:
     """L_G L_F h = 2 v [(y - yc) cos yaw - (x - xc) sin yaw] vanishes pointing at the centre."""
     gains = HocbfGains.from_poles(1.0, 2.0)
     v = 2.5
-    lin = obstacle_hocbf(np.array([0.0, 0.0, v / math.sqrt(2), v / math.sqrt(2)]), np.zeros(2), np.zeros(2),
-                         np.array([5.0, 5.0]), 3.0, gains)
+    lin = obstacle_hocbf(
+        np.array([0.0, 0.0, v / math.sqrt(2), v / math.sqrt(2)]),
+        np.zeros(2),
+        np.zeros(2),
+        np.array([5.0, 5.0]),
+        3.0,
+        gains,
+    )
     assert abs(lin.d_u[1]) < 1e-9
 
 
@@ -124,7 +153,11 @@ def test_bem_newton_is_a_root(speed: float, u: float) -> None:
         return 0.3 * math.sin(2 * roll) + 0.1, 0.6 * math.cos(2 * roll)
 
     r = bem_newton(P, speed, u, residual)
-    f = nominal.roll_drift(P, r.roll_e) + residual(r.roll_e)[0] + nominal.roll_gain(P, r.roll_e, speed) * u
+    f = (
+        nominal.roll_drift(P, r.roll_e)
+        + residual(r.roll_e)[0]
+        + nominal.roll_gain(P, r.roll_e, speed) * u
+    )
     assert r.converged and abs(f) < 1e-6 and r.iterations <= 4
     plain = bem_newton(P, speed, u)
     assert plain.roll_e == pytest.approx(nominal.balance_roll_closed_form(P, speed, u), abs=1e-12)
@@ -137,11 +170,19 @@ def test_bem_paper_gradient_in_degrees_converges() -> None:
     assert r.roll_e == pytest.approx(nominal.balance_roll_closed_form(P, 3.0, 0.4), abs=0.02)
 
 
-@pytest.mark.parametrize("roll,rate", [(-0.3, 0.6), (0.05, 0.5), (0.08, -0.4), (-0.7, 0.0), (0.0, 0.85)])
+@pytest.mark.parametrize(
+    "roll,rate", [(-0.3, 0.6), (0.05, 0.5), (0.08, -0.4), (-0.7, 0.0), (0.0, 0.85)]
+)
 def test_roll_filter_interval_satisfies_both_cbfs(roll: float, rate: float) -> None:
     gains = HocbfGains.from_poles(8.0, 8.0)
     drift, gain = nominal.roll_drift(P, roll), nominal.roll_gain(P, roll, 3.0)
-    kw = dict(roll_max=math.radians(5.0), roll_rate_max=math.radians(50.0), phi_g=P.phi_g, gains=gains, rate_pole=8.0)
+    kw = dict(
+        roll_max=math.radians(5.0),
+        roll_rate_max=math.radians(50.0),
+        phi_g=P.phi_g,
+        gains=gains,
+        rate_pole=8.0,
+    )
     iv = roll_input_interval(roll, rate, drift, gain, **kw)
     candidates = [u for u in np.linspace(-5, 5, 201) if iv.lo <= u <= iv.hi]
     assert candidates, "interval empty in a reachable state"
@@ -164,10 +205,21 @@ def _mpc_problem(h: int, n_obs: int, rng: np.random.Generator) -> MpcProblem:
     for k in range(h):
         ref[k] = [0.05 * (k + 1), 0.05 * (k + 1), 0.0, 1.77, 1.77, 0.0]
     return MpcProblem(
-        dt=0.02, s0=np.array([0.0, 0.0, 1.77, 1.77, 0.0, 0.0]), u_bar=u_nom.copy(), u_nom=u_nom, ref=ref,
-        accel_offset=np.zeros((h, 2)), roll_model=m, obstacles=obs, gains=HocbfGains.from_poles(1.0, 2.0),
-        w_state=np.array([20, 20, 20, 10, 10, 10.0]), w_input=np.array([5, 5.0]), slack_weight=1e4,
-        roll_band=(-0.17, 0.17), speed_band=0.2, u_yaw_step_max=0.1,
+        dt=0.02,
+        s0=np.array([0.0, 0.0, 1.77, 1.77, 0.0, 0.0]),
+        u_bar=u_nom.copy(),
+        u_nom=u_nom,
+        ref=ref,
+        accel_offset=np.zeros((h, 2)),
+        roll_model=m,
+        obstacles=obs,
+        gains=HocbfGains.from_poles(1.0, 2.0),
+        w_state=np.array([20, 20, 20, 10, 10, 10.0]),
+        w_input=np.array([5, 5.0]),
+        slack_weight=1e4,
+        roll_band=(-0.17, 0.17),
+        speed_band=0.2,
+        u_yaw_step_max=0.1,
     )
 
 

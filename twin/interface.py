@@ -41,14 +41,36 @@ class TruckState:
     def as_array(self) -> np.ndarray:
         """[t, x, y, yaw, roll, roll_rate, speed, steer, yaw_rate, x_dot, y_dot], shape (11,)."""
         return np.array(
-            [self.t, self.x, self.y, self.yaw, self.roll, self.roll_rate, self.speed,
-             self.steer, self.yaw_rate, self.x_dot, self.y_dot]
+            [
+                self.t,
+                self.x,
+                self.y,
+                self.yaw,
+                self.roll,
+                self.roll_rate,
+                self.speed,
+                self.steer,
+                self.yaw_rate,
+                self.x_dot,
+                self.y_dot,
+            ]
         )
 
     @staticmethod
     def field_names() -> tuple[str, ...]:
-        return ("t", "x", "y", "yaw", "roll", "roll_rate", "speed", "steer", "yaw_rate",
-                "x_dot", "y_dot")
+        return (
+            "t",
+            "x",
+            "y",
+            "yaw",
+            "roll",
+            "roll_rate",
+            "speed",
+            "steer",
+            "yaw_rate",
+            "x_dot",
+            "y_dot",
+        )
 
 
 @dataclass(frozen=True)
