@@ -216,11 +216,12 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
             plant=options.plant,
             seed=options.seed,
             cbf=options.use_cbf,
-            gp=(residual.name if residual is not None else "none"),
+            gp=residual is not None,
             wall_s=time.perf_counter() - wall0,
             interrupted=interrupted,
             error=error,
         )
+        summary["gp_model"] = residual.name if residual is not None else "none"
         summary["cbf_gains"] = ctl.obs_gains.source
         summary["margin"] = cfg.margin
         summary["kp"], summary["kd"] = cfg.kp, cfg.kd
