@@ -41,7 +41,7 @@ from control.nominal import roll_drift, roll_gain
 from control.params import TruckParams
 from control.qp import SOLUTION_STATUSES, make_qp_solver
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
-from control.roll_law import roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
+from control.roll_law import SteerCommand, roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
 from twin.interface import Command, Obstacle, TruckState
 
 Phase = Literal["four-wheel", "initiate", "balance"]
@@ -300,7 +300,8 @@ class SkiStuntController:
             self.cfg.min_speed,
         )
 
-    def _steer_of(self, state: TruckState, u_yaw: float, speed: float) -> float:
+    def _steer_command(self, state: TruckState, u_yaw: float, speed: float) -> SteerCommand:
+        """Steering for a yaw rate with the configured angle and rate limits."""
         cfg = self.cfg
         return steer_for_yaw_rate(
             self.p,
@@ -312,7 +313,10 @@ class SkiStuntController:
             steer_rate_max=cfg.steer_rate_max,
             dt=cfg.dt,
             min_speed=cfg.min_speed,
-        ).steer
+        )
+
+    def _steer_of(self, state: TruckState, u_yaw: float, speed: float) -> float:
+        return self._steer_command(state, u_yaw, speed).steer
 
     # ------------------------------------------------------------------ step
     def step(self, state: TruckState, ref: Reference) -> tuple[Command, Diagnostics]:
@@ -501,17 +505,7 @@ class SkiStuntController:
                 u_applied = iv.hi if iv.hi_by == "roll" else 0.5 * (iv.lo + iv.hi)
             filter_active = u_applied != u_roll
 
-        steer = steer_for_yaw_rate(
-            p,
-            u_applied,
-            speed,
-            state.roll,
-            self._steer_cmd_prev,
-            steer_max=cfg.steer_max,
-            steer_rate_max=cfg.steer_rate_max,
-            dt=cfg.dt,
-            min_speed=cfg.min_speed,
-        )
+        steer = self._steer_command(state, u_applied, speed)
         self._steer_prev = state.steer
         self._steer_cmd_prev = steer.steer
         self._roll_e_prev = bem_plan[0] if self._phase == "balance" else 0.0
