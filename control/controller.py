@@ -339,7 +339,7 @@ class SkiStuntController:
             state.speed,
             steer_rate,
         )
-        pred = self.residual.predict(q, variance=True)
+        pred = self.residual.predict(q, variance=True, roll_gradient=False)
         mu = pred.mean[0]
         sig = np.sqrt(np.maximum(pred.variance[0], 0.0))
 
@@ -469,7 +469,9 @@ class SkiStuntController:
                         state.speed,
                         (st - state.steer) / cfg.dt,
                     )
-                    mu_roll = float(self.residual.predict(qq, variance=False).mean[0, 2])
+                    mu_roll = float(
+                        self.residual.predict(qq, variance=False, roll_gradient=False).mean[0, 2]
+                    )
                     u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
         elif self._phase == "initiate":
             u_roll = (

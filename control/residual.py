@@ -53,7 +53,8 @@ class ResidualQuery:
 
 @dataclass(frozen=True)
 class ResidualPrediction:
-    """mean, variance (latent, no noise) and d mean / d roll, each shape (n, 3)."""
+    """mean, variance (latent, no noise) and d mean / d roll, each shape (n, 3); the last
+    two are zeros when the caller did not ask for them."""
 
     mean: np.ndarray
     variance: np.ndarray
@@ -63,7 +64,12 @@ class ResidualPrediction:
 class ResidualModel(Protocol):
     name: str
 
-    def predict(self, query: ResidualQuery, *, variance: bool = True) -> ResidualPrediction: ...
+    def predict(
+        self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
+    ) -> ResidualPrediction:
+        """Mean (n, 3); variance (zeros unless ``variance``); d mean / d roll (zeros unless
+        ``roll_gradient``). Skipping what is not needed keeps the 20 ms loop cheap."""
+        ...
 
 
 class ZeroResidual:
@@ -71,6 +77,8 @@ class ZeroResidual:
 
     name = "none"
 
-    def predict(self, query: ResidualQuery, *, variance: bool = True) -> ResidualPrediction:
+    def predict(
+        self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
+    ) -> ResidualPrediction:
         z = np.zeros((len(query), 3))
         return ResidualPrediction(z, z.copy(), z.copy())

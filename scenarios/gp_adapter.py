@@ -41,18 +41,26 @@ class GPResidual:
     def _features(self, q: ResidualQuery) -> np.ndarray:
         return np.column_stack([np.asarray(getattr(q, c), dtype=float) for c in self.columns])
 
-    def predict(self, query: ResidualQuery, *, variance: bool = True) -> ResidualPrediction:
+    def predict(
+        self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
+    ) -> ResidualPrediction:
         x = self._features(query)
-        jac = self.predictor.feature_set.roll_jacobian()
+        grad = None
         if variance:
-            pred = self.predictor.predict(x, mean_grad=True)
-            mean, grad, var = pred.mean, pred.mean_grad, pred.variance
-        else:  # the BEM's Newton steps need no variance: skip the triangular solves
+            pred = self.predictor.predict(x, mean_grad=roll_gradient)
+            mean, var, grad = pred.mean, pred.variance, pred.mean_grad
+        elif roll_gradient:  # the BEM's Newton steps: no variance, skip the triangular solves
             mean, grad = self.predictor.mean_and_grad(x)
             var = np.zeros_like(mean)
-        return ResidualPrediction(
-            np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(grad @ jac)
+        else:
+            mean = self.predictor.mean(x)
+            var = np.zeros_like(mean)
+        droll = (
+            np.zeros_like(mean)
+            if grad is None
+            else grad @ self.predictor.feature_set.roll_jacobian()
         )
+        return ResidualPrediction(np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(droll))
 
 
 def cache_dir() -> Path:
