@@ -60,12 +60,16 @@ class ControllerConfig:
     min_speed: float = 0.5  # [m/s] floor for steer-from-yaw-rate (singular at v = 0)
     speed_gain: float = 2.0  # [1/s] planar nominal speed loop
     heading_gain: float = 1.0  # gain on the pure-pursuit curvature of the nominal law
+    # A goal that needs more than this fraction of the roll-limited curvature is driven away
+    # from (straight) until it can be reached with margin: the roll loop lags the plan.
+    goal_kappa_fraction: float = 1.0
     lookahead_s: float = 1.0  # [s] look-ahead along a line reference
     goal_tolerance: float = 0.5  # [m]
     plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
     tie_break_fraction: float = 0.3  # left bias, as a fraction of the BEM yaw-rate bound
+    bem_feedforward: bool = False  # feed the plan's BEM rate and acceleration to the roll law
     bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
     # Learning
     use_gp: bool = True

@@ -171,21 +171,37 @@ class SkiStuntController:
     def _nominal_yaw_rate(
         self, pos: np.ndarray, yaw: float, speed: float, t: float, ref: Reference, kappa_max: float
     ) -> float:
-        """Planar nominal yaw rate (Algorithm 1 line 4): pure pursuit of the goal, or of a
-        look-ahead point on the line, u_yaw = v kappa with kappa = 2 sin(alpha) / L
-        (alpha: bearing error, L: distance). If that curvature exceeds kappa_max the goal
-        lies inside the tightest turn the roll band allows: drive straight until it leaves
-        it, instead of circling it forever."""
+        """Planar nominal yaw rate (Algorithm 1 line 4), u_yaw = v kappa.
+
+        Goal (a Dubins-like turn-then-straight): let R = 1 / (f kappa_max) be the tightest
+        turn the roll band allows, with margin f = ``goal_kappa_fraction`` for the roll loop's
+        lag. If the goal lies inside the circle of radius R on its side, no turn reaches it:
+        drive straight (it leaves the circle). Else, if it is ahead and the arc through it,
+        kappa_goal = 2 sin(alpha) / L (alpha: bearing error, L: distance), is within the
+        limit, pursue it (times ``heading_gain``); otherwise turn at the limit toward it.
+        Line: pure pursuit of a point ``lookahead_s`` ahead on it, turning at the limit
+        while that point is behind."""
         target = np.array(ref.goal) if ref.kind == "goal" else ref.point(t + self.cfg.lookahead_s)
         d = target - pos
         dist = max(float(np.hypot(*d)), 1e-6)
         alpha = wrap_angle(math.atan2(d[1], d[0]) - yaw)
-        if abs(alpha) > math.pi / 2:  # target behind: turn at the limit toward it
-            kappa = math.copysign(kappa_max, alpha)
-        else:
-            kappa = self.cfg.heading_gain * 2.0 * math.sin(alpha) / dist
-            if ref.kind == "goal" and abs(kappa) > kappa_max:
+        kappa_goal = 2.0 * math.sin(alpha) / dist  # the arc through the target
+        ahead = abs(alpha) <= math.pi / 2
+        side = 1.0 if alpha >= 0 else -1.0
+        if ref.kind == "goal":
+            radius = 1.0 / max(self.cfg.goal_kappa_fraction * kappa_max, 1e-6)
+            normal = np.array([-math.sin(yaw), math.cos(yaw)])
+            centre = pos + side * radius * normal
+            if float(np.hypot(*(target - centre))) < radius:
                 kappa = 0.0
+            elif ahead and abs(kappa_goal) <= kappa_max:
+                kappa = self.cfg.heading_gain * kappa_goal
+            else:
+                kappa = side * kappa_max
+        elif ahead:
+            kappa = self.cfg.heading_gain * kappa_goal
+        else:
+            kappa = side * kappa_max
         return speed * float(np.clip(kappa, -kappa_max, kappa_max))
 
     def _nominal_plan(
@@ -318,6 +334,15 @@ class SkiStuntController:
     def _steer_of(self, state: TruckState, u_yaw: float, speed: float) -> float:
         return self._steer_command(state, u_yaw, speed).steer
 
+    @staticmethod
+    def _lateral_residual(state: TruckState, mu: np.ndarray) -> np.ndarray:
+        """The planar GP mean as the MPC should see it: only its part normal to the heading.
+        The drive's speed loop holds the set speed and so absorbs the tangential part (the
+        MPC's u_v stays within ``speed_band`` of the speed loop's own value); fed in whole,
+        the prediction drifts in speed and the plan steers against a speed error."""
+        n = np.array([-math.sin(state.yaw), math.cos(state.yaw)])
+        return float(mu[:2] @ n) * n
+
     # ------------------------------------------------------------------ step
     def step(self, state: TruckState, ref: Reference) -> tuple[Command, Diagnostics]:
         t0 = time.perf_counter()
@@ -402,7 +427,7 @@ class SkiStuntController:
             u_bar=u_bar,
             u_nom=u_nom,
             ref=chi_d,
-            accel_offset=np.tile(mu[:2], (h, 1)),
+            accel_offset=np.tile(self._lateral_residual(state, mu), (h, 1)),
             roll_model=roll_model,
             obstacles=mpc_obs,
             gains=self.obs_gains,
@@ -442,10 +467,15 @@ class SkiStuntController:
         offset = roll_e - math.atan(-speed * u_plan[1] / p.gravity)
         self._bem_offset = offset
         bem_plan = [math.atan(-speed * u[1] / p.gravity) + offset for u in plan]
-        roll_e_dot = (bem_plan[1] - bem_plan[0]) / cfg.dt if h >= 2 else 0.0
-        roll_e_dd = (bem_plan[2] - 2 * bem_plan[1] + bem_plan[0]) / cfg.dt**2 if h >= 3 else 0.0
-        roll_e_dot = float(np.clip(roll_e_dot, -cfg.roll_rate_max, cfg.roll_rate_max))
-        roll_e_dd = float(np.clip(roll_e_dd, -cfg.bem_accel_max, cfg.bem_accel_max))
+        # BEM rate feed-forward from the plan (off by default: the MPC predicts the roll loop
+        # WITHOUT it, so with it the law no longer does what the plan assumed, and the
+        # plan's kinks where u_yaw meets its band give second differences of ~20 rad/s^2).
+        roll_e_dot = roll_e_dd = 0.0
+        if cfg.bem_feedforward:
+            roll_e_dot = (bem_plan[1] - bem_plan[0]) / cfg.dt if h >= 2 else 0.0
+            roll_e_dd = (bem_plan[2] - 2 * bem_plan[1] + bem_plan[0]) / cfg.dt**2 if h >= 3 else 0.0
+            roll_e_dot = float(np.clip(roll_e_dot, -cfg.roll_rate_max, cfg.roll_rate_max))
+            roll_e_dd = float(np.clip(roll_e_dd, -cfg.bem_accel_max, cfg.bem_accel_max))
 
         # Roll law (line 7), or the planar plan / sharp turn before the balance phase
         gains = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)

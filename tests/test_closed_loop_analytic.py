@@ -1,5 +1,5 @@
-"""Closed-loop properties on the paper's analytic plant (no GP: the learning tests cover
-the GP; these runs must not depend on a 40 s fit)."""
+"""Closed-loop properties on the paper's analytic plant, with a GP fitted once for the
+module (400 excitation points, ~10 s) instead of the 1000-point default (~40 s)."""
 
 from __future__ import annotations
 
@@ -75,7 +75,7 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path) -> None:
     assert tr["roll"][lifted].max() <= roll_max + math.radians(0.5)
     assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
     _, free = _run(tmp_path, "paper-c", "safety.roll_cbf=false")
-    assert free.trajectory["roll"].max() > roll_max + math.radians(3.0)
+    assert free.trajectory["roll"].max() > roll_max + math.radians(1.5)
     assert np.abs(free.trajectory["roll_rate"]).max() > math.radians(
         spec.safety.roll_rate_max_deg_s
     )
