@@ -70,6 +70,8 @@ class InitiationPlan:
     start_s: float = 0.0
     steer: float = math.radians(30.0)  # [rad], > 0 = left (lifts the left wheels)
     handover_roll: float = math.radians(-25.0)  # [rad]
+    speed_up_s: float = 1.5  # [s] before start_s the truck speeds up to the lift speed
+    lift_speed_margin: float = 1.2  # times the speed at which the turn just lifts
 
 
 @dataclass(frozen=True)
@@ -179,9 +181,16 @@ class SkiStuntController:
         drive straight (it leaves the circle). Else, if it is ahead and the arc through it,
         kappa_goal = 2 sin(alpha) / L (alpha: bearing error, L: distance), is within the
         limit, pursue it (times ``heading_gain``); otherwise turn at the limit toward it.
-        Line: pure pursuit of a point ``lookahead_s`` ahead on it, turning at the limit
-        while that point is behind."""
-        target = np.array(ref.goal) if ref.kind == "goal" else ref.point(t + self.cfg.lookahead_s)
+        Line: pure pursuit of the point ``lookahead_s`` x v ahead of the truck's projection
+        on the line (the time-parametrised reference point may be far ahead or behind),
+        turning at the limit while that point is behind."""
+        if ref.kind == "goal":
+            target = np.array(ref.goal)
+        else:  # pure pursuit on the line itself; the speed loop handles the along-track error
+            vel = np.array(ref.velocity)
+            unit = vel / max(float(np.hypot(*vel)), 1e-9)
+            along = float((pos - np.array(ref.origin)) @ unit)
+            target = np.array(ref.origin) + (along + self.cfg.lookahead_s * speed) * unit
         d = target - pos
         dist = max(float(np.hypot(*d)), 1e-6)
         alpha = wrap_angle(math.atan2(d[1], d[0]) - yaw)
@@ -189,7 +198,8 @@ class SkiStuntController:
         ahead = abs(alpha) <= math.pi / 2
         side = 1.0 if alpha >= 0 else -1.0
         if ref.kind == "goal":
-            radius = 1.0 / max(self.cfg.goal_kappa_fraction * kappa_max, 1e-6)
+            kappa_max = self.cfg.goal_kappa_fraction * kappa_max
+            radius = 1.0 / max(kappa_max, 1e-6)
             normal = np.array([-math.sin(yaw), math.cos(yaw)])
             centre = pos + side * radius * normal
             if float(np.hypot(*(target - centre))) < radius:
@@ -235,14 +245,33 @@ class SkiStuntController:
             chi_d[k] = (pos[0], pos[1], roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0)
         return u_nom, chi_d
 
+    def lift_speed(self) -> float:
+        """Speed [m/s] at which the sharp turn lifts the inner wheels, with margin: the
+        steering torque must beat gravity at roll = -phi_G,
+            v u_yaw > g tan(phi_G),  u_yaw = v tan(steer) / l1   =>   v^2 > g tan(phi_G) l1 / tan(steer)."""
+        steer = max(abs(self.initiation.steer), math.radians(5.0))
+        v = math.sqrt(self.p.gravity * math.tan(self.p.phi_g) * self.p.wheelbase / math.tan(steer))
+        return self.initiation.lift_speed_margin * v
+
     def _speed_command(self, state: TruckState, ref: Reference) -> float:
-        """Cruise speed; on a line the speed also closes the along-track error."""
+        """Cruise speed; on a line the speed also closes the along-track error. Before and
+        during a sharp-turn initiation the truck first speeds up to ``lift_speed`` (below it
+        no steering lifts the truck, DESIGN 2b)."""
         if ref.kind == "goal":
-            return ref.speed
-        vel = np.array(ref.velocity)
-        unit = vel / max(float(np.hypot(*vel)), 1e-9)
-        along = float((ref.point(state.t) - np.array([state.x, state.y])) @ unit)
-        return float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, 1.4 * ref.speed))
+            v = ref.speed
+        else:
+            vel = np.array(ref.velocity)
+            unit = vel / max(float(np.hypot(*vel)), 1e-9)
+            along = float((ref.point(state.t) - np.array([state.x, state.y])) @ unit)
+            v = float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, 1.4 * ref.speed))
+        ini = self.initiation
+        if (
+            ini.kind == "sharp-turn"
+            and self._phase != "balance"
+            and state.t >= ini.start_s - ini.speed_up_s
+        ):
+            v = max(v, self.lift_speed())
+        return v
 
     def _tie_break(self, state: TruckState, u_nom: np.ndarray) -> bool:
         """Bias the nominal yaw rate left when heading at an obstacle centre (module doc)."""
