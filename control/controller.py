@@ -171,10 +171,19 @@ class SkiStuntController:
             self._phase = "initiate"
 
     def _nominal_yaw_rate(
-        self, pos: np.ndarray, yaw: float, speed: float, t: float, ref: Reference, kappa_max: float
+        self,
+        pos: np.ndarray,
+        yaw: float,
+        speed: float,
+        t: float,
+        ref: Reference,
+        kappa_left: float,
+        kappa_right: float,
     ) -> float:
         """Planar nominal yaw rate (Algorithm 1 line 4), u_yaw = v kappa.
 
+        kappa_left, kappa_right (> 0): the tightest curvature each way that the roll band
+        allows (it is asymmetric next to a training wheel).
         Goal (a Dubins-like turn-then-straight): let R = 1 / (f kappa_max) be the tightest
         turn the roll band allows, with margin f = ``goal_kappa_fraction`` for the roll loop's
         lag. If the goal lies inside the circle of radius R on its side, no turn reaches it:
@@ -196,7 +205,10 @@ class SkiStuntController:
         alpha = wrap_angle(math.atan2(d[1], d[0]) - yaw)
         kappa_goal = 2.0 * math.sin(alpha) / dist  # the arc through the target
         ahead = abs(alpha) <= math.pi / 2
-        side = 1.0 if alpha >= 0 else -1.0
+        # Target straight behind: turn LEFT, deliberately (the side with the larger roll
+        # margin for a truck on its right wheels), not by the sign of a round-off.
+        side = 1.0 if (alpha >= 0 or abs(abs(alpha) - math.pi) < 1e-3) else -1.0
+        kappa_max = kappa_left if side > 0 else kappa_right
         if ref.kind == "goal":
             kappa_max = self.cfg.goal_kappa_fraction * kappa_max
             radius = 1.0 / max(kappa_max, 1e-6)
@@ -212,36 +224,45 @@ class SkiStuntController:
             kappa = self.cfg.heading_gain * kappa_goal
         else:
             kappa = side * kappa_max
-        return speed * float(np.clip(kappa, -kappa_max, kappa_max))
+        return speed * float(np.clip(kappa, -kappa_right, kappa_left))
 
     def _nominal_plan(
-        self, state: TruckState, ref: Reference, speed_cmd: float, u_yaw_lo: float, u_yaw_hi: float
+        self,
+        state: TruckState,
+        ref: Reference,
+        speed_cmd: float,
+        u_yaw_lo: float,
+        u_yaw_hi: float,
+        lateral_accel: float = 0.0,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Roll the nominal law forward over the horizon: u_nom (H, 2) and the states it
         reaches, chi_d = [x, y, roll_e, x_dot, y_dot, 0] at steps 1..H (H, 6). The MPC tracks this
         plan and departs from it only where a barrier requires (a predictive safety filter
-        around the paper's "nominal control considering only planar motion")."""
+        around the paper's "nominal control considering only planar motion").
+
+        ``lateral_accel`` [m/s^2]: the learned residual normal to the heading (left > 0). The
+        nominal yaw rate cancels it, u_yaw = u_pursuit - lateral_accel / v, so the path it
+        plans (chi_d, rolled out with the pursuit curvature) is the one the truck will drive:
+        the paper's f_u pushes sideways by up to ~0.6 m/s^2, as much as a 10 deg lean turns."""
         h, dt, cfg = self.cfg.horizon, self.cfg.dt, self.cfg
         pos = np.array([state.x, state.y], dtype=float)
         yaw, v = state.yaw, max(state.speed, cfg.min_speed)
-        kappa_max = min(abs(u_yaw_lo), abs(u_yaw_hi)) / v
+        kappa_left, kappa_right = max(u_yaw_hi, 0.0) / v, max(-u_yaw_lo, 0.0) / v
         u_nom = np.zeros((h, 2))
         chi_d = np.zeros((h, 6))
         for k in range(h):
             u_v = cfg.speed_gain * (speed_cmd - v)
-            u_yaw = float(
-                np.clip(
-                    self._nominal_yaw_rate(pos, yaw, v, state.t + k * dt, ref, kappa_max),
-                    u_yaw_lo,
-                    u_yaw_hi,
-                )
+            u_pursuit = self._nominal_yaw_rate(
+                pos, yaw, v, state.t + k * dt, ref, kappa_left, kappa_right
             )
-            u_nom[k] = (u_v, u_yaw)
+            u_cmd = float(np.clip(u_pursuit - lateral_accel / v, u_yaw_lo, u_yaw_hi))
+            u_nom[k] = (u_v, u_cmd)
+            u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
             heading = np.array([math.cos(yaw + 0.5 * dt * u_yaw), math.sin(yaw + 0.5 * dt * u_yaw)])
             pos = pos + dt * (v + 0.5 * dt * u_v) * heading
             yaw += dt * u_yaw
             v += dt * u_v
-            roll_d = math.atan(-v * u_yaw / self.p.gravity)
+            roll_d = math.atan(-v * u_cmd / self.p.gravity)
             chi_d[k] = (pos[0], pos[1], roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0)
         return u_nom, chi_d
 
@@ -418,7 +439,9 @@ class SkiStuntController:
             band = (-lim, lim)
         # BEM band: roll_min <= atan(-v u / g) <= roll_max
         u_lo, u_hi = -p.gravity * math.tan(band[1]) / speed, -p.gravity * math.tan(band[0]) / speed
-        u_nom, chi_d = self._nominal_plan(state, ref, speed_cmd, u_lo, u_hi)
+        lateral = self._lateral_residual(state, mu)
+        n_vec = np.array([-math.sin(state.yaw), math.cos(state.yaw)])
+        u_nom, chi_d = self._nominal_plan(state, ref, speed_cmd, u_lo, u_hi, float(lateral @ n_vec))
         tie = self._tie_break(state, u_nom)
         if self._have_plan:
             u_bar = np.vstack([self._plan[1:], self._plan[-1:]])
@@ -456,7 +479,7 @@ class SkiStuntController:
             u_bar=u_bar,
             u_nom=u_nom,
             ref=chi_d,
-            accel_offset=np.tile(self._lateral_residual(state, mu), (h, 1)),
+            accel_offset=np.tile(lateral, (h, 1)),
             roll_model=roll_model,
             obstacles=mpc_obs,
             gains=self.obs_gains,
