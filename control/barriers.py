@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.stats import norm
@@ -55,8 +56,10 @@ class HocbfGains:
         return self.k1 * self.k1 >= 4.0 * self.k0
 
 
+@lru_cache(maxsize=16)
 def z_score(probability: float) -> float:
-    """Two-sided z for probability eta: P(|N(0,1)| <= z) = eta."""
+    """Two-sided z for probability eta: P(|N(0,1)| <= z) = eta (cached: scipy's ppf costs
+    ~0.2 ms, a tenth of a control cycle)."""
     return float(norm.ppf(0.5 + 0.5 * probability))
 
 

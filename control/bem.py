@@ -51,12 +51,14 @@ def bem_newton(
     u_yaw: float,
     residual: RollResidual = zero_roll_residual,
     *,
-    tol: float = 1e-6,
+    tol: float = 1e-3,
     max_iter: int = 8,
     roll_limit: float = math.radians(60.0),
 ) -> BemResult:
     """Newton on F from the closed-form seed; steps are clipped to +-0.2 rad and the
-    result to +-roll_limit so a poor GP derivative cannot throw it away."""
+    result to +-roll_limit so a poor GP derivative cannot throw it away. ``tol`` on |F|
+    [rad/s^2]: 1e-3 is a roll error of ~2e-5 rad (F' ~ m g l_G / J_t ~ 40 1/s^2), and each
+    iteration costs a GP query in the control loop."""
     roll = balance_roll_closed_form(p, speed, u_yaw)
     f, df = _f_and_df(p, roll, speed, u_yaw, residual)
     it = 0

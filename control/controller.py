@@ -37,7 +37,7 @@ from control.barriers import (
 from control.bem import bem_gradient, bem_newton
 from control.config import ControllerConfig
 from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
-from control.nominal import roll_drift, roll_gain
+from control.nominal import balance_roll_closed_form, roll_drift, roll_gain
 from control.params import TruckParams
 from control.qp import SOLUTION_STATUSES, make_qp_solver
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
@@ -314,23 +314,27 @@ class SkiStuntController:
             u_nom[:, 1] = np.maximum(u_nom[:, 1], cfg.tie_break_fraction * band)
         return hit
 
-    def _roll_residual(self, state: TruckState, steer: float, steer_rate: float):
-        """(roll) -> (GP roll mean, d mean / d roll) at the current planar state."""
+    def _roll_residual(self, state: TruckState, steer: float, around: float):
+        """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady
+        (roll_rate = steer_rate = 0) at the planned steer: ONE GP query at ``around`` (the
+        closed-form BEM seed) and its tangent. The GP term is smooth on the scale of a
+        Newton step (its roll length scale is ~1 rad against steps of < 0.01 rad), and every
+        further query would cost ~0.15 ms of the 20 ms cycle."""
+        q = ResidualQuery.single(state.x_dot, state.y_dot, around, 0.0, steer, state.speed, 0.0)
+        pred = self.residual.predict(q, variance=False)
+        mu0, dmu0 = float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
 
         def f(roll: float) -> tuple[float, float]:
-            q = ResidualQuery.single(
-                state.x_dot, state.y_dot, roll, 0.0, steer, state.speed, steer_rate
-            )
-            pred = self.residual.predict(q, variance=False)
-            return float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
+            return mu0 + dmu0 * (roll - around), dmu0
 
         return f
 
     def _bem(self, state: TruckState, u_yaw: float, steer: float) -> tuple[float, int]:
         cfg = self.cfg
         speed = max(state.speed, cfg.min_speed)
+        seed = balance_roll_closed_form(self.p, speed, u_yaw)
         res = (
-            self._roll_residual(state, steer, 0.0)
+            self._roll_residual(state, steer, seed)
             if not isinstance(self.residual, ZeroResidual)
             else None
         )

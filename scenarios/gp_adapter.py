@@ -88,11 +88,21 @@ def ensure_default_analytic_gp(path: Path | None = None, n_points: int = DEFAULT
     return path
 
 
-def residual_for_plant(plant: str, gp_path: Path | None) -> GPResidual:
+def residual_for_plant(plant: str, gp_path: Path | None, variance: str = "lowrank") -> GPResidual:
+    """The GP the controller uses. ``variance="lowrank"`` (default) is the predictor's
+    truncated-eigenbasis variance: never below the exact one, with a proven bound on the
+    excess (``learning.predictor``), at about half the cost of the exact triangular solves
+    (~0.35 vs 0.75 ms a query at N = 1000); ``"exact"`` is the reference."""
+    from threadpoolctl import threadpool_limits
+
     from learning.io import load_model
     from learning.predictor import ResidualPredictor
 
     if gp_path is None:
         gp_path = ensure_default_analytic_gp() if plant == "analytic" else default_gp_path(plant)
     model = load_model(gp_path)
-    return GPResidual(ResidualPredictor(model), name=f"gp:{Path(gp_path).name}")
+    with threadpool_limits(
+        limits=1
+    ):  # the eigendecompositions: 1 s on one thread, 35 s on two contended
+        predictor = ResidualPredictor(model, variance=variance)  # type: ignore[arg-type]
+    return GPResidual(predictor, name=f"gp:{Path(gp_path).name}:{variance}")

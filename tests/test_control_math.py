@@ -152,13 +152,13 @@ def test_bem_newton_is_a_root(speed: float, u: float) -> None:
     def residual(roll: float) -> tuple[float, float]:  # a smooth learned-like term
         return 0.3 * math.sin(2 * roll) + 0.1, 0.6 * math.cos(2 * roll)
 
-    r = bem_newton(P, speed, u, residual)
+    r = bem_newton(P, speed, u, residual, tol=1e-9)
     f = (
         nominal.roll_drift(P, r.roll_e)
         + residual(r.roll_e)[0]
         + nominal.roll_gain(P, r.roll_e, speed) * u
     )
-    assert r.converged and abs(f) < 1e-6 and r.iterations <= 4
+    assert r.converged and abs(f) < 1e-9 and r.iterations <= 5
     plain = bem_newton(P, speed, u)
     assert plain.roll_e == pytest.approx(nominal.balance_roll_closed_form(P, speed, u), abs=1e-12)
 
