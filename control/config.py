@@ -39,6 +39,9 @@ class ControllerConfig:
     obstacle_poles: tuple[float, float] = (1.0, 2.0)  # [1/s]; psi(0) >= 0 head-on needs larger
     roll_poles: tuple[float, float] = (8.0, 8.0)  # [1/s]
     roll_rate_pole: float = 8.0  # [1/s] first-order CBF on roll rate
+    # The filter's roll-rate bound is shrunk by this fraction: its CBF holds in continuous
+    # time, but the input is held for dt = 20 ms and the rate overshot 50 deg/s by 0.5 %.
+    sampled_rate_margin: float = 0.03
     paper_gamma: tuple[float, float] = (1.0, 1.5)  # (gamma_0 on h, gamma_1 on h_dot)
     roll_max: float = math.radians(10.0)  # [rad] upper roll bound (toward rollover)
     roll_min: float = math.radians(-10.0)  # [rad] lower bound for the two-wheel plan

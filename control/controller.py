@@ -580,7 +580,8 @@ class SkiStuntController:
                 drift,
                 gain,
                 roll_max=roll_max_eff,
-                roll_rate_max=cfg.roll_rate_max,
+                # sampled-data margin: the CBF holds in continuous time, the input is held dt
+                roll_rate_max=cfg.roll_rate_max * (1.0 - cfg.sampled_rate_margin),
                 phi_g=p.phi_g,
                 gains=self.roll_gains,
                 rate_pole=cfg.roll_rate_pole,

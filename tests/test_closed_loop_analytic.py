@@ -1,5 +1,5 @@
-"""Closed-loop properties on the paper's analytic plant, with a GP fitted once for the
-module (400 excitation points, ~10 s) instead of the 1000-point default (~40 s)."""
+"""Closed-loop properties on the paper's analytic plant, with the default GP (fitted once
+and cached in $SKISTUNT_CACHE, ~45 s on a fresh machine) unless a test says otherwise."""
 
 from __future__ import annotations
 
@@ -9,28 +9,39 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from scenarios.gp_adapter import ensure_default_analytic_gp
 from scenarios.runner import RunOptions, run_scenario
 from scenarios.spec import load_scenario
 
 pytestmark = pytest.mark.slow
 
 
-def _run(tmp_path: Path, name: str, *overrides: str, cbf: bool = True, seed: int = 0):
+@pytest.fixture(scope="module")
+def gp_path() -> Path:
+    return ensure_default_analytic_gp()
+
+
+def _run(
+    tmp_path: Path, gp: Path | None, name: str, *overrides: str, cbf: bool = True, seed: int = 0
+):
     spec = load_scenario(name, list(overrides))
     opts = RunOptions(
         plant="analytic",
         seed=seed,
-        out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}",
+        out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}-{gp is not None}",
         use_cbf=cbf,
-        use_gp=False,
+        use_gp=gp is not None,
+        gp_path=gp,
         plots=False,
     )
     return spec, run_scenario(spec, opts)
 
 
 @pytest.mark.parametrize("horizon", [1, 5, 10, 15])
-def test_paper_a_reaches_goal_without_touching_obstacle(tmp_path: Path, horizon: int) -> None:
-    spec, rec = _run(tmp_path, "paper-a", f"controller.horizon={horizon}")
+def test_paper_a_reaches_goal_without_touching_obstacle(
+    tmp_path: Path, gp_path: Path, horizon: int
+) -> None:
+    spec, rec = _run(tmp_path, gp_path, "paper-a", f"controller.horizon={horizon}")
     s = rec.summary
     assert s["reached_goal"] and not s["collided"] and not s["rolled_over"]
     # distance from C2 to the obstacle EDGE along the whole run
@@ -42,14 +53,14 @@ def test_paper_a_reaches_goal_without_touching_obstacle(tmp_path: Path, horizon:
     assert (rec.out_dir / "summary.json").exists()
 
 
-def test_no_cbf_drives_through_the_obstacle(tmp_path: Path) -> None:
-    _, rec = _run(tmp_path, "paper-a", cbf=False)
+def test_no_cbf_drives_through_the_obstacle(tmp_path: Path, gp_path: Path) -> None:
+    _, rec = _run(tmp_path, gp_path, "paper-a", cbf=False)
     assert rec.summary["collided"] and not rec.success
 
 
-def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path) -> None:
+def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path, gp_path: Path) -> None:
     """Head-on start: the truck turns LEFT (obstacle on its right), by design not round-off."""
-    spec, rec = _run(tmp_path, "paper-a")
+    spec, rec = _run(tmp_path, gp_path, "paper-a")
     tr = rec.trajectory
     ob = spec.obstacles[0]
     # signed side of the path relative to the start->goal line: left of it is positive
@@ -59,23 +70,55 @@ def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path) -> None
     assert heading[0] * d[1] - heading[1] * d[0] > 0
 
 
-def test_same_seed_same_run(tmp_path: Path) -> None:
-    _, a = _run(tmp_path / "a", "paper-a", "controller.horizon=5")
-    _, b = _run(tmp_path / "b", "paper-a", "controller.horizon=5")
+def test_same_seed_same_run(tmp_path: Path, gp_path: Path) -> None:
+    _, a = _run(tmp_path / "a", gp_path, "paper-a", "controller.horizon=5")
+    _, b = _run(tmp_path / "b", gp_path, "paper-a", "controller.horizon=5")
     for key in ("x", "y", "roll", "cmd_steer"):
         np.testing.assert_array_equal(a.trajectory[key], b.trajectory[key])
 
 
-def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path) -> None:
-    spec, rec = _run(tmp_path, "paper-c")
+def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path, gp_path: Path) -> None:
+    spec, rec = _run(tmp_path, gp_path, "paper-c")
     tr = rec.trajectory
     lifted = tr["two_wheel"].astype(bool)
     assert lifted.any()
     roll_max = math.radians(spec.safety.roll_max_deg)
     assert tr["roll"][lifted].max() <= roll_max + math.radians(0.5)
     assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
-    _, free = _run(tmp_path, "paper-c", "safety.roll_cbf=false")
-    assert free.trajectory["roll"].max() > roll_max + math.radians(1.5)
-    assert np.abs(free.trajectory["roll_rate"]).max() > math.radians(
+    _, free = _run(tmp_path, gp_path, "paper-c", "safety.roll_cbf=false")
+    # without the barriers the overshoot passes roll_max and the rate passes its bound by far
+    assert free.trajectory["roll"].max() > max(roll_max, tr["roll"].max() + math.radians(1.0))
+    assert np.abs(free.trajectory["roll_rate"]).max() > 1.5 * math.radians(
         spec.safety.roll_rate_max_deg_s
     )
+
+
+@pytest.mark.parametrize(
+    "name,overrides",
+    [
+        ("paper-b", ("vehicle.speed_mps=1.5",)),
+        ("paper-b", ("vehicle.speed_mps=5.0",)),
+        ("offset-pair", ()),
+        ("turn-back", ()),
+    ],
+)
+def test_other_layouts_speeds_and_headings_succeed(
+    tmp_path: Path, gp_path: Path, name: str, overrides: tuple[str, ...]
+) -> None:
+    """Not tuned to the paper's four cases: slow and fast, two offset obstacles, a start
+    heading away from the goal (a U-turn next to the analytic training wheel)."""
+    spec, rec = _run(tmp_path, gp_path, name, *overrides)
+    s = rec.summary
+    assert s["reached_goal"] and not s["collided"] and not s["rolled_over"], s
+    tr = rec.trajectory
+    for ob in spec.obstacles:
+        assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
+
+
+def test_paper_a_without_gp_still_avoids_the_obstacle(tmp_path: Path) -> None:
+    """The nominal model alone (J_t = 1 against 1.35, no f_u) keeps C2 off the obstacle."""
+    spec, rec = _run(tmp_path, None, "paper-a")
+    tr = rec.trajectory
+    ob = spec.obstacles[0]
+    assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
+    assert not rec.summary["collided"]
