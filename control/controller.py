@@ -284,7 +284,7 @@ class SkiStuntController:
             vel = np.array(ref.velocity)
             unit = vel / max(float(np.hypot(*vel)), 1e-9)
             along = float((ref.point(state.t) - np.array([state.x, state.y])) @ unit)
-            v = float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, 1.4 * ref.speed))
+            v = float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, self.cfg.catch_up_factor * ref.speed))
         ini = self.initiation
         if (
             ini.kind == "sharp-turn"
