@@ -72,7 +72,7 @@ class ControllerConfig:
     plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
-    tie_break_fraction: float = 0.3  # left bias, as a fraction of the BEM yaw-rate bound
+    tie_break_fraction: float = 1.0  # left bias, as a fraction of the BEM yaw-rate bound
     bem_feedforward: bool = False  # feed the plan's BEM rate and acceleration to the roll law
     bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
     # Learning

@@ -310,7 +310,8 @@ class SkiStuntController:
             if abs(head_on_alignment(pos, state.yaw, c, rho)) < cfg.tie_break_width:
                 hit = True
         if hit:
-            band = self.p.gravity * math.tan(cfg.roll_max) / max(state.speed, cfg.min_speed)
+            # a left turn leans toward the lifted side: its limit is roll_min
+            band = self.p.gravity * math.tan(-cfg.roll_min) / max(state.speed, cfg.min_speed)
             u_nom[:, 1] = np.maximum(u_nom[:, 1], cfg.tie_break_fraction * band)
         return hit
 
