@@ -105,37 +105,76 @@ def closed_loop_step(
     v3 = v * v * v
     dc_vx, dc_vy = vy * vy / v3, -vx * vy / v3
     ds_vx, ds_vy = -vx * vy / v3, vx * vx / v3
-    n_vec = np.array([-sn, c])
-    accel = uv * np.array([c, sn]) + lat * n_vec + accel_offset
-    da_ds = np.zeros((2, 6))
-    da_ds[:, 2] = uv * np.array([dc_vx, ds_vx]) + lat * np.array([-ds_vx, dc_vx]) + n_vec * dlat_vx
-    da_ds[:, 3] = uv * np.array([dc_vy, ds_vy]) + lat * np.array([-ds_vy, dc_vy]) + n_vec * dlat_vy
-    da_ds[:, 4] = n_vec * dlat_r
-    da_ds[:, 5] = n_vec * dlat_w
-    da_du = np.column_stack([np.array([c, sn]), n_vec * dlat_uy])
-    drdd_ds = np.array([0.0, 0.0, drdd_vx, drdd_vy, drdd_r, drdd_w])
-    drdd_du = np.array([0.0, drdd_uy])
-
-    s_next = np.empty(6)
-    s_next[:2] = s[:2] + dt * s[2:4] + 0.5 * dt * dt * accel
-    s_next[2:4] = s[2:4] + dt * accel
-    s_next[5] = w + dt * rdd
-    s_next[4] = r + dt * s_next[5]
-    a_mat = np.zeros((6, 6))
-    a_mat[0, 0] = a_mat[1, 1] = 1.0
-    a_mat[0, 2] = a_mat[1, 3] = dt
-    a_mat[:2] += 0.5 * dt * dt * da_ds
-    a_mat[2, 2] = a_mat[3, 3] = 1.0
-    a_mat[2:4] += dt * da_ds
-    a_mat[5] = dt * drdd_ds
-    a_mat[5, 5] += 1.0
-    a_mat[4] = dt * a_mat[5]
-    a_mat[4, 4] += 1.0
-    b_mat = np.zeros((6, 2))
-    b_mat[:2] = 0.5 * dt * dt * da_du
-    b_mat[2:4] = dt * da_du
-    b_mat[5] = dt * drdd_du
-    b_mat[4] = dt * b_mat[5]
+    nx, ny = -sn, c
+    # plain floats, one array construction each: this runs H times per 20 ms cycle
+    ax = uv * c + lat * nx + float(accel_offset[0])
+    ay = uv * sn + lat * ny + float(accel_offset[1])
+    dax = (
+        0.0,
+        0.0,
+        uv * dc_vx - lat * ds_vx + nx * dlat_vx,
+        uv * dc_vy - lat * ds_vy + nx * dlat_vy,
+        nx * dlat_r,
+        nx * dlat_w,
+    )
+    day = (
+        0.0,
+        0.0,
+        uv * ds_vx + lat * dc_vx + ny * dlat_vx,
+        uv * ds_vy + lat * dc_vy + ny * dlat_vy,
+        ny * dlat_r,
+        ny * dlat_w,
+    )
+    dux, duy = (c, nx * dlat_uy), (sn, ny * dlat_uy)
+    drdd = (0.0, 0.0, drdd_vx, drdd_vy, drdd_r, drdd_w)
+    h2 = 0.5 * dt * dt
+    x, y = float(s[0]), float(s[1])
+    w_next = w + dt * rdd
+    s_next = np.array(
+        [
+            x + dt * vx + h2 * ax,
+            y + dt * vy + h2 * ay,
+            vx + dt * ax,
+            vy + dt * ay,
+            r + dt * w_next,
+            w_next,
+        ]
+    )
+    eye = (
+        (1, 0, 0, 0, 0, 0),
+        (0, 1, 0, 0, 0, 0),
+        (0, 0, 1, 0, 0, 0),
+        (0, 0, 0, 1, 0, 0),
+        (0, 0, 0, 0, 1, 0),
+        (0, 0, 0, 0, 0, 1),
+    )
+    row_w = [eye[5][j] + dt * drdd[j] for j in range(6)]
+    # roll+ = roll + dt w+, so d roll+/ds = e_roll + dt d w+/ds
+    row_r = [eye[4][j] + dt * row_w[j] for j in range(6)]
+    a_mat = np.array(
+        [
+            [eye[0][j] + dt * eye[2][j] + h2 * dax[j] for j in range(6)],
+            [eye[1][j] + dt * eye[3][j] + h2 * day[j] for j in range(6)],
+            [eye[2][j] + dt * dax[j] for j in range(6)],
+            [eye[3][j] + dt * day[j] for j in range(6)],
+            row_r,
+            row_w,
+        ]
+    )
+    bw = (0.0, dt * drdd_uy)
+    b_mat = np.array(
+        [
+            [h2 * dux[0], h2 * dux[1]],
+            [h2 * duy[0], h2 * duy[1]],
+            [dt * dux[0], dt * dux[1]],
+            [dt * duy[0], dt * duy[1]],
+            [dt * bw[0], dt * bw[1]],
+            list(bw),
+        ]
+    )
+    accel = np.array([ax, ay])
+    da_ds = np.array([dax, day])
+    da_du = np.array([dux, duy])
     return StepLinearization(s_next, a_mat, b_mat, accel, da_ds, da_du)
 
 
