@@ -124,18 +124,32 @@ def obstacle_hocbf(
     """psi = h_dd + k1 h_d + k0 h for h = |r - c|^2 - rho^2 - margin, with
     h_d = 2 (r - c).vel, h_dd = 2 |vel|^2 + 2 (r - c).a, a = M(vel) u + accel_offset
     (accel_offset = GP mean of the planar residual, treated as constant here)."""
-    r, vel = p[:2], p[2:4]
-    d = r - center
-    a0, da_dvel, m = planar_accel_and_jacobians(vel, u)
-    a = a0 + accel_offset
-    h = float(d @ d - rho * rho - margin)
-    h_dot = float(2.0 * d @ vel)
-    h_dd = float(2.0 * vel @ vel + 2.0 * d @ a)
-    value = h_dd + gains.k1 * h_dot + gains.k0 * h
-    d_r = 2.0 * a + 2.0 * gains.k1 * vel + 2.0 * gains.k0 * d
-    d_vel = 4.0 * vel + 2.0 * d @ da_dvel + 2.0 * gains.k1 * d
-    d_u = 2.0 * d @ m
-    return ObstacleHocbf(h=h, h_dot=h_dot, value=value, d_p=np.concatenate([d_r, d_vel]), d_u=d_u)
+    # plain floats: this runs (obstacles x H) times per 20 ms cycle
+    dx, dy = float(p[0]) - float(center[0]), float(p[1]) - float(center[1])
+    vx, vy = float(p[2]), float(p[3])
+    uv, uy = float(u[0]), float(u[1])
+    v = max(math.hypot(vx, vy), 1e-6)
+    v3 = v * v * v
+    # a = M(vel) u + offset, M = [[vx/v, -vy], [vy/v, vx]] (see planar_accel_and_jacobians)
+    ax = vx / v * uv - vy * uy + float(accel_offset[0])
+    ay = vy / v * uv + vx * uy + float(accel_offset[1])
+    j00, j01 = uv * vy * vy / v3, -uv * vx * vy / v3 - uy
+    j10, j11 = -uv * vx * vy / v3 + uy, uv * vx * vx / v3
+    k0, k1 = gains.k0, gains.k1
+    h = dx * dx + dy * dy - rho * rho - margin
+    h_dot = 2.0 * (dx * vx + dy * vy)
+    h_dd = 2.0 * (vx * vx + vy * vy) + 2.0 * (dx * ax + dy * ay)
+    value = h_dd + k1 * h_dot + k0 * h
+    d_p = np.array(
+        [
+            2.0 * ax + 2.0 * k1 * vx + 2.0 * k0 * dx,
+            2.0 * ay + 2.0 * k1 * vy + 2.0 * k0 * dy,
+            4.0 * vx + 2.0 * (dx * j00 + dy * j10) + 2.0 * k1 * dx,
+            4.0 * vy + 2.0 * (dx * j01 + dy * j11) + 2.0 * k1 * dy,
+        ]
+    )
+    d_u = np.array([2.0 * (dx * vx + dy * vy) / v, 2.0 * (-dx * vy + dy * vx)])
+    return ObstacleHocbf(h=h, h_dot=h_dot, value=value, d_p=d_p, d_u=d_u)
 
 
 def head_on_alignment(pos: np.ndarray, yaw: float, center: np.ndarray, rho: float) -> float:

@@ -193,16 +193,20 @@ class SkiStuntController:
         Line: pure pursuit of the point ``lookahead_s`` x v ahead of the truck's projection
         on the line (the time-parametrised reference point may be far ahead or behind),
         turning at the limit while that point is behind."""
+        # plain floats: this runs H times per 20 ms cycle
+        px, py = float(pos[0]), float(pos[1])
         if ref.kind == "goal":
-            target = np.array(ref.goal)
+            tx, ty = ref.goal
         else:  # pure pursuit on the line itself; the speed loop handles the along-track error
-            vel = np.array(ref.velocity)
-            unit = vel / max(float(np.hypot(*vel)), 1e-9)
-            along = float((pos - np.array(ref.origin)) @ unit)
-            target = np.array(ref.origin) + (along + self.cfg.lookahead_s * speed) * unit
-        d = target - pos
-        dist = max(float(np.hypot(*d)), 1e-6)
-        alpha = wrap_angle(math.atan2(d[1], d[0]) - yaw)
+            vx, vy = ref.velocity
+            norm = max(math.hypot(vx, vy), 1e-9)
+            ux, uy = vx / norm, vy / norm
+            ox, oy = ref.origin
+            ahead_s = (px - ox) * ux + (py - oy) * uy + self.cfg.lookahead_s * speed
+            tx, ty = ox + ahead_s * ux, oy + ahead_s * uy
+        dx, dy = tx - px, ty - py
+        dist = max(math.hypot(dx, dy), 1e-6)
+        alpha = wrap_angle(math.atan2(dy, dx) - yaw)
         kappa_goal = 2.0 * math.sin(alpha) / dist  # the arc through the target
         ahead = abs(alpha) <= math.pi / 2
         # Target straight behind: turn LEFT, deliberately (the side with the larger roll
@@ -212,9 +216,9 @@ class SkiStuntController:
         if ref.kind == "goal":
             kappa_max = self.cfg.goal_kappa_fraction * kappa_max
             radius = 1.0 / max(kappa_max, 1e-6)
-            normal = np.array([-math.sin(yaw), math.cos(yaw)])
-            centre = pos + side * radius * normal
-            if float(np.hypot(*(target - centre))) < radius:
+            cx = px - side * radius * math.sin(yaw)
+            cy = py + side * radius * math.cos(yaw)
+            if math.hypot(tx - cx, ty - cy) < radius:
                 kappa = 0.0
             elif ahead and abs(kappa_goal) <= kappa_max:
                 kappa = self.cfg.heading_gain * kappa_goal
@@ -224,7 +228,7 @@ class SkiStuntController:
             kappa = self.cfg.heading_gain * kappa_goal
         else:
             kappa = side * kappa_max
-        return speed * float(np.clip(kappa, -kappa_right, kappa_left))
+        return speed * min(max(kappa, -kappa_right), kappa_left)
 
     def _nominal_plan(
         self,
@@ -284,7 +288,11 @@ class SkiStuntController:
             vel = np.array(ref.velocity)
             unit = vel / max(float(np.hypot(*vel)), 1e-9)
             along = float((ref.point(state.t) - np.array([state.x, state.y])) @ unit)
-            v = float(np.clip(ref.speed + 0.5 * along, 0.6 * ref.speed, self.cfg.catch_up_factor * ref.speed))
+            v = float(
+                np.clip(
+                    ref.speed + 0.5 * along, 0.6 * ref.speed, self.cfg.catch_up_factor * ref.speed
+                )
+            )
         ini = self.initiation
         if (
             ini.kind == "sharp-turn"
