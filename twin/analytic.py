@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -45,6 +46,9 @@ from twin.interface import (
     TruckState,
     TrueAccelerations,
 )
+
+if TYPE_CHECKING:  # MuJoCo only when poses are asked for
+    from twin.poses import BodyPoses, KinematicTruck
 
 
 @dataclass(frozen=True)
@@ -94,6 +98,7 @@ class AnalyticPlant:
         self._flags = PlantFlags(False, False, False, False)
         self._events: list[PlantEvent] = []
         self._history: list[TruckState] = []
+        self._kinematic: KinematicTruck | None = None
 
     # ----------------------------------------------------------------- interface
     def reset(self, start: StartPose, seed: int = 0) -> TruckState:
@@ -180,6 +185,17 @@ class AnalyticPlant:
     def drain_events(self) -> list[PlantEvent]:
         events, self._events = self._events, []
         return events
+
+    def body_poses(self) -> BodyPoses:
+        """World poses of the truck model's bodies at the true state, placed kinematically
+        (twin.poses.KinematicTruck, tilt = roll + phi_G): for visualisation only. The
+        model is compiled on the first call, so runs without a recording never need MuJoCo."""
+        if self._kinematic is None:
+            from twin.poses import KinematicTruck
+
+            self._kinematic = KinematicTruck()
+        s = self.true_state()
+        return self._kinematic.poses(s.x, s.y, s.yaw, s.roll + self.config.params.phi_g, s.steer)
 
     # ----------------------------------------------------------------- dynamics
     def derivative(self, chi: np.ndarray) -> np.ndarray:

@@ -47,6 +47,7 @@ from twin.interface import (
     TrueAccelerations,
 )
 from twin.params import measure_truck_params
+from twin.poses import BodyPoses, body_names, body_poses
 from twin.scene import build_scene_spec, compile_spec
 
 # Standard deviations of the sensor noise at sensor_noise = 1 (SI, radians), in the order
@@ -253,6 +254,7 @@ class TruckTwin:
         self._collided_latch = False
         self._rolled_latch = False
         self._drive_gains: dict[int, tuple[float, float]] = {}
+        self._body_names: tuple[str, ...] | None = None
 
     # ------------------------------------------------------------------ reset
     def reset(self, start: StartPose, seed: int = 0) -> TruckState:
@@ -585,6 +587,13 @@ class TruckTwin:
     def random_sample(self) -> rnd.RandomSample:
         """What the last reset drew (identity without randomisation)."""
         return self._sample
+
+    def body_poses(self) -> BodyPoses:
+        """World poses of every body of the scene now (read-only, for visualisation):
+        ``pos`` (nbody, 3) [m], ``quat`` (nbody, 4) (w, x, y, z), ``names`` by body id."""
+        if self._body_names is None:
+            self._body_names = body_names(self.model)
+        return body_poses(self.model, self.data, self._body_names)
 
     def scene_xml(self) -> str:
         """The compiled scene as MJCF (save it beside a run)."""
