@@ -249,26 +249,31 @@ class SkiStuntController:
         plans (chi_d, rolled out with the pursuit curvature) is the one the truck will drive:
         the paper's f_u pushes sideways by up to ~0.6 m/s^2, as much as a 10 deg lean turns."""
         h, dt, cfg = self.cfg.horizon, self.cfg.dt, self.cfg
-        pos = np.array([state.x, state.y], dtype=float)
+        # plain floats, one array per output at the end: this loop runs H times per cycle
+        # (np.clip and 2-vectors cost ~10 us a step); the arithmetic is the same, op for op
+        px, py = float(state.x), float(state.y)
         yaw, v = state.yaw, max(state.speed, cfg.min_speed)
         kappa_left, kappa_right = max(u_yaw_hi, 0.0) / v, max(-u_yaw_lo, 0.0) / v
-        u_nom = np.zeros((h, 2))
-        chi_d = np.zeros((h, 6))
+        gravity = self.p.gravity
+        u_rows: list[tuple[float, float]] = []
+        chi_rows: list[tuple[float, float, float, float, float, float]] = []
         for k in range(h):
             u_v = cfg.speed_gain * (speed_cmd - v)
             u_pursuit = self._nominal_yaw_rate(
-                pos, yaw, v, state.t + k * dt, ref, kappa_left, kappa_right
+                np.array((px, py)), yaw, v, state.t + k * dt, ref, kappa_left, kappa_right
             )
-            u_cmd = float(np.clip(u_pursuit - lateral_accel / v, u_yaw_lo, u_yaw_hi))
-            u_nom[k] = (u_v, u_cmd)
+            u_cmd = min(max(u_pursuit - lateral_accel / v, u_yaw_lo), u_yaw_hi)
+            u_rows.append((u_v, u_cmd))
             u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
-            heading = np.array([math.cos(yaw + 0.5 * dt * u_yaw), math.sin(yaw + 0.5 * dt * u_yaw)])
-            pos = pos + dt * (v + 0.5 * dt * u_v) * heading
+            step = dt * (v + 0.5 * dt * u_v)
+            px += step * math.cos(yaw + 0.5 * dt * u_yaw)
+            py += step * math.sin(yaw + 0.5 * dt * u_yaw)
             yaw += dt * u_yaw
             v += dt * u_v
-            roll_d = math.atan(-v * u_cmd / self.p.gravity)
-            chi_d[k] = (pos[0], pos[1], roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0)
-        return u_nom, chi_d
+            roll_d = math.atan(-v * u_cmd / gravity)
+            chi_rows.append((px, py, roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0))
+        u_nom = np.array(u_rows, dtype=float).reshape(h, 2)
+        return u_nom, np.array(chi_rows, dtype=float).reshape(h, 6)
 
     def lift_speed(self) -> float:
         """Speed [m/s] at which the sharp turn lifts the inner wheels, with margin: the
