@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
+import json
 import os
 import sys
 import time
@@ -263,10 +264,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         # The runner writes its partial record before re-raising.
         print(f"{PROG}: interrupted; partial results in {out_dir}", file=sys.stderr)
+        _print_recording(Path(out_dir), None, sys.stderr)
         return EXIT_INTERRUPTED
     print(format_summary(dict(record.summary)))
     print(f"results: {record.out_dir}")
+    _print_recording(Path(record.out_dir), record.summary, sys.stdout)
     return EXIT_OK if record.success else EXIT_FAILED
+
+
+def _print_recording(out_dir: Path, summary: dict[str, Any] | None, stream: Any) -> None:
+    """One line saying where this run's Rerun recording is (the summary's ``recording``;
+    read from summary.json after an interrupt) and how to open it."""
+    if summary is None:
+        with contextlib.suppress(OSError, ValueError):
+            summary = json.loads((out_dir / "summary.json").read_text("utf-8"))
+    name = (summary or {}).get("recording")
+    if name and (out_dir / name).is_file():
+        rrd = out_dir / name
+        print(f"recording: {rrd}  (open with: rerun {rrd})", file=stream)
 
 
 def _parse_list(text: str | None, kind: type, flag: str) -> list[Any] | None:

@@ -21,7 +21,7 @@ import numpy as np
 from control.controller import Diagnostics, SkiStuntController
 from control.params import TruckParams
 from control.residual import ResidualModel
-from scenarios import metrics, plots, results
+from scenarios import metrics, plots, recording, results
 from scenarios.spec import (
     ScenarioSpec,
     controller_config,
@@ -167,6 +167,7 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
     )
     ref = controller_reference(spec)
     state = plant.reset(start_pose(spec), seed=options.seed)
+    recorder = recording.open_recorder(options.rerun, out_dir, spec, plant, state.t)  # or None
     ctl.reset(state)
     rows: list[dict[str, float]] = []
     events: list[dict[str, Any]] = []
@@ -186,6 +187,8 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
             if diag.slack > 1e-6 and (not rows or rows[-1]["slack_sum"] <= 1e-6):
                 events.append({"t": state.t, "kind": "slack-used", "detail": f"{diag.slack:.3g}"})
             rows.append(_row(state, cmd, diag, flags, ref.point(state.t)))
+            if recorder is not None:
+                recorder.add_poses(state.t)
             if options.progress and state.t >= next_report:
                 next_report += 1.0
                 print(
@@ -225,6 +228,8 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
         summary["cbf_gains"] = ctl.obs_gains.source
         summary["margin"] = cfg.margin
         summary["kp"], summary["kd"] = cfg.kp, cfg.kd
+        # before summary.json (written last, it marks a complete record); never raises
+        summary.update(recording.finish(recorder, trajectory, events, summary))
         results.write_run(out_dir, summary, trajectory, events, spec)
         if options.plots and rows:
             plots.plot_run(out_dir, spec, trajectory)

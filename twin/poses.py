@@ -9,7 +9,8 @@
   steering joints of a scratch ``MjData`` and calls ``mj_kinematics``. The analytic plant,
   which has no MuJoCo state, uses it to draw the same truck as the twin.
 * :func:`geom_shapes` – the static shapes (box, cylinder, capsule, sphere, ellipsoid,
-  mesh) of the truck's geoms, in their body frames, as plain values.
+  mesh) of the truck's geoms, in their body frames, as plain values;
+  :func:`truck_geometry` – the truck's body names and shapes from the model file.
 
 Tilt is the chassis rotation about its forward axis (0 = four wheels down, positive =
 left side up); the plants' roll coordinate is tilt - phi_G (twin.interface).
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 from typing import Literal
 
@@ -188,3 +190,22 @@ class KinematicTruck:
         """Body poses of the truck at that pose (see :meth:`set_pose`)."""
         self.set_pose(x, y, yaw, tilt, steer)
         return body_poses(self.model, self.data, self.names)
+
+
+@dataclass(frozen=True)
+class TruckGeometry:
+    """The truck's bodies (chassis subtree, by name, in body-id order) and geom shapes."""
+
+    bodies: tuple[str, ...]
+    shapes: tuple[GeomShape, ...]
+
+
+@lru_cache(maxsize=4)
+def truck_geometry(model_path: str | None = None) -> TruckGeometry:
+    """Bodies and shapes of the truck file (default ``models/truck.xml``); compiled once
+    per path. The twin's scene adds only world bodies (ground, ramps, obstacles), so its
+    truck bodies carry the same names."""
+    model = compile_spec(load_truck_spec(model_path))
+    ids = truck_body_ids(model)
+    all_names = body_names(model)
+    return TruckGeometry(bodies=tuple(all_names[i] for i in ids), shapes=geom_shapes(model, ids))
