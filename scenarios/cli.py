@@ -30,6 +30,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from scenarios.recording import has_display
 from scenarios.spec import ScenarioError, load_scenario
 
 PROG = "skistunt"
@@ -282,6 +283,9 @@ def _print_recording(out_dir: Path, summary: dict[str, Any] | None, stream: Any)
     if name and (out_dir / name).is_file():
         rrd = out_dir / name
         print(f"recording: {rrd}  (open with: rerun {rrd})", file=stream)
+    png = (summary or {}).get("snapshot")
+    if png and (out_dir / png).is_file():
+        print(f"snapshot: {out_dir / png}", file=stream)
 
 
 def _parse_list(text: str | None, kind: type, flag: str) -> list[Any] | None:
@@ -365,6 +369,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (the console script passes it to sys.exit)."""
     bad_input = _bad_input_types()
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["run"] and not has_display():
+        # MuJoCo picks its GL backend at import: the twin's snapshot needs EGL when headless
+        os.environ.setdefault("MUJOCO_GL", "egl")
     try:
         if argv and argv[0] in LEARNING_COMMANDS:
             # Passed through untouched: argparse.REMAINDER cannot start with an option.

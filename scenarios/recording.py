@@ -47,14 +47,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from scenarios.results import _fsync_dir
+from scenarios.results import _fsync_dir, atomic_write_bytes
 from scenarios.spec import ScenarioSpec, ramp
+from scenarios.spec import obstacles as spec_obstacles
 
 if TYPE_CHECKING:
     from twin.poses import GeomShape
 
 MODES: tuple[str, ...] = ("save", "spawn", "off")
 RECORDING = "recording.rrd"
+SNAPSHOT = "snapshot.png"
 APP_ID = "skistunt"
 TIMELINE = "sim_time"
 OBSTACLE_HEIGHT = 1.0  # [m], as twin.scene draws them
@@ -165,10 +167,14 @@ def finish(
     if recorder is None:
         return {"recording": None, "recording_s": 0.0}
     path = recorder.finish(trajectory, events, summary)
-    return {
+    out: dict[str, Any] = {
         "recording": path.name if path is not None else None,
         "recording_s": recorder.pose_s + recorder.write_s,
     }
+    if recorder.plant_name == "twin":
+        png = recorder.snapshot(trajectory)
+        out["snapshot"] = png.name if png is not None else None
+    return out
 
 
 class RunRecorder:
@@ -231,6 +237,45 @@ class RunRecorder:
         finally:
             self.write_s = time.perf_counter() - t0
         return self.path
+
+    def snapshot(self, tr: Mapping[str, np.ndarray]) -> Path | None:
+        """``snapshot.png``: MuJoCo's offscreen picture of the truck at the middle of the
+        longest two-wheel stretch (else the last step), from the recorded chassis pose.
+        Best effort: one line on stderr and None when there is no GL context."""
+        k = snapshot_step(tr)
+        if k is None or not self._t or "chassis" not in self._bodies:
+            return None
+        if not has_display() and os.environ.get("MUJOCO_GL", "").lower() not in ("egl", "osmesa"):
+            # GLFW would only fail (with warnings): mujoco was imported without MUJOCO_GL
+            print("snapshot skipped: no display and MUJOCO_GL is not egl/osmesa", file=sys.stderr)
+            return None
+        try:
+            import io
+
+            from PIL import Image
+
+            from twin.snapshot import SnapshotUnavailable, render_truck
+
+            # pose row of that time (the poses start with the start pose at t0)
+            i = int(np.searchsorted(self._t, float(tr["t"][k]) - 1e-9))
+            i = min(i, len(self._t) - 1)
+            j = self._bodies.index("chassis")
+            rp = ramp(self.spec)
+            img = render_truck(
+                self._pos[i][j],
+                self._quat[i][j],
+                float(tr["steer"][k]) if "steer" in tr else 0.0,
+                spec_obstacles(self.spec),
+                [rp] if rp is not None else [],
+            )
+            buf = io.BytesIO()
+            Image.fromarray(img).save(buf, format="PNG")
+            return atomic_write_bytes(self.out_dir / SNAPSHOT, buf.getvalue())
+        except SnapshotUnavailable as exc:
+            print(f"snapshot skipped: no offscreen OpenGL ({exc})", file=sys.stderr)
+        except Exception as exc:
+            print(f"snapshot skipped: {' '.join(str(exc).split())}", file=sys.stderr)
+        return None
 
     def _write(
         self,
@@ -466,6 +511,24 @@ class RunRecorder:
             ),
             static=True,
         )
+
+
+def snapshot_step(tr: Mapping[str, np.ndarray]) -> int | None:
+    """Row index in the middle of the longest run of ``two_wheel`` rows (the last row if
+    there is none; None for an empty trajectory)."""
+    n = len(tr["t"]) if "t" in tr else 0
+    if n == 0:
+        return None
+    two = np.asarray(tr.get("two_wheel", np.zeros(n, bool)), dtype=bool)
+    best, best_len, start = n - 1, 0, None
+    for i, on in enumerate([*two.tolist(), False]):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            if i - start > best_len:
+                best, best_len = (start + i - 1) // 2, i - start
+            start = None
+    return best
 
 
 def run_status(summary: Mapping[str, Any]) -> str:

@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import mujoco
 import numpy as np
 import pyarrow as pa
 import pytest
@@ -233,3 +234,59 @@ def test_cli_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("RERUN", raising=False)
     assert build_parser().parse_args(["run", "paper-a"]).rerun == "save"
     assert build_parser().parse_args(["sweep", "paper-a"]).rerun == "off"
+
+
+def test_snapshot_step_is_the_middle_of_the_longest_two_wheel_stretch() -> None:
+    two = np.array([0, 1, 1, 0, 1, 1, 1, 1, 1, 0, 1], bool)
+    assert recording.snapshot_step({"t": np.arange(11.0), "two_wheel": two}) == 6
+    assert recording.snapshot_step({"t": np.arange(3.0), "two_wheel": np.zeros(3, bool)}) == 2
+    assert recording.snapshot_step({"t": np.zeros(0)}) is None
+
+
+def test_twin_run_records_its_own_body_poses(tmp_path: Path) -> None:
+    spec = load_scenario("paper-a", ["duration_s=0.3", "plant=twin"])
+    opts = RunOptions(plant="twin", seed=0, out_dir=tmp_path, rerun="save", use_gp=False,
+                      plots=False)  # fmt: skip
+    rec = run_scenario(spec, opts)
+    temporal, _, _ = read_rrd(tmp_path / recording.RECORDING)
+    tr = rec.trajectory
+    ch = temporal["/world/truck/chassis"]
+    assert len(ch["Transform3D:translation"]) == len(tr["t"]) + 1
+    # C2 (the trajectory's x, y) is the chassis-frame point (0, -0.25, 0)
+    q = np.array(ch["Transform3D:quaternion"][-1][0])  # x, y, z, w
+    rot = np.zeros(9)
+
+    mujoco.mju_quat2Mat(rot, q[[3, 0, 1, 2]])
+    c2 = np.array(ch["Transform3D:translation"][-1][0]) + rot.reshape(3, 3) @ [0.0, -0.25, 0.0]
+    np.testing.assert_allclose(c2[:2], [tr["x"][-1], tr["y"][-1]], atol=1e-5)
+    assert "snapshot" in rec.summary  # written or skipped (no GL here), never an error
+
+
+SNAPSHOT_SCRIPT = """
+import mujoco
+import numpy as np
+from twin.poses import KinematicTruck
+from twin.snapshot import SnapshotUnavailable, render_truck
+k = KinematicTruck()
+p = k.poses(0.0, 0.0, 0.3, 0.7114, 0.0)
+i = p.names.index("chassis")
+try:
+    img = render_truck(p.pos[i], p.quat[i], 0.0, width=160, height=120)
+except SnapshotUnavailable as exc:
+    print("unavailable", exc)
+else:
+    print("ok", img.shape, img.dtype, int(img.std() > 5))
+"""
+
+
+def test_offscreen_snapshot_with_egl() -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "egl"}
+    out = subprocess.run([sys.executable, "-c", SNAPSHOT_SCRIPT], env=env, capture_output=True,
+                         text=True, timeout=120, check=True).stdout.strip()  # fmt: skip
+    if out.startswith("unavailable"):
+        pytest.skip(f"no EGL here: {out}")
+    assert out == "ok (120, 160, 3) uint8 1"
