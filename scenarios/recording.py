@@ -7,9 +7,10 @@ the end – also after Ctrl-C or a diverged simulation – which writes everythi
 batched ``send_columns`` calls to ``recording.rrd`` (temp file + rename: a reader never
 sees half a file).
 
-Modes: ``save`` writes the file; ``spawn`` also streams to a Rerun viewer (falls back to
-``save`` with a one-line warning where there is no display: a spawn there stalls ~10 s
-and drops the data); ``off`` writes nothing. ``RERUN=off`` in the environment turns it off.
+Modes: ``save`` writes the file; ``spawn`` also opens it in a detached Rerun viewer at the
+end of the run (falls back to ``save`` with a one-line note where there is no display: a
+spawn there stalls ~10 s and drops the data); ``off`` writes nothing. ``RERUN=off`` in the
+environment turns it off.
 
 Entities (timeline ``sim_time``, seconds of simulated time):
 
@@ -221,7 +222,7 @@ class RunRecorder:
         events: Sequence[Mapping[str, Any]],
         summary: Mapping[str, Any],
     ) -> Path | None:
-        """Write ``recording.rrd`` (and stream it to the viewer in spawn mode). Never
+        """Write ``recording.rrd`` (and open it in a viewer in spawn mode). Never
         raises for a Rerun problem: prints one line and returns None, so the run's other
         results are still written."""
         t0 = time.perf_counter()
@@ -230,6 +231,8 @@ class RunRecorder:
             self._write(tmp, trajectory, events, summary)
             os.replace(tmp, self.path)
             _fsync_dir(self.out_dir)
+            if self.mode == "spawn":
+                open_viewer(self.path)
         except Exception as exc:
             print(f"rerun: recording not written: {' '.join(str(exc).split())}", file=sys.stderr)
             tmp.unlink(missing_ok=True)
@@ -289,15 +292,7 @@ class RunRecorder:
         self.out_dir.mkdir(parents=True, exist_ok=True)
         rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
         bp = blueprint(self.spec)
-        if self.mode == "spawn":
-            try:
-                rec.spawn(connect=False)
-                rec.set_sinks(rr.GrpcSink(), rr.FileSink(str(tmp)), default_blueprint=bp)
-            except Exception as exc:  # no viewer binary, port taken, ...
-                print(f"rerun: cannot spawn a viewer ({exc}); saving only", file=sys.stderr)
-                rec.save(tmp, default_blueprint=bp)
-        else:
-            rec.save(tmp, default_blueprint=bp)
+        rec.save(tmp, default_blueprint=bp)
         rec.send_recording_name(
             f"{self.spec.name} ({self.plant_name}, seed {summary.get('seed', '?')})"
         )
@@ -511,6 +506,28 @@ class RunRecorder:
             ),
             static=True,
         )
+
+
+def open_viewer(path: Path) -> bool:
+    """Start a detached Rerun viewer on the saved file (``rerun FILE``). Opening the file,
+    rather than streaming over gRPC, cannot hang the run when the viewer fails to start
+    (a display that is set but unusable): the run is over and the file is complete."""
+    import shutil
+    import subprocess
+
+    exe = Path(sys.executable).with_name("rerun")  # ships with rerun-sdk; venv maybe not on PATH
+    viewer = str(exe) if exe.is_file() else shutil.which("rerun")
+    if viewer is None:
+        print(f"rerun: no viewer executable found; open {path} with `rerun`", file=sys.stderr)
+        return False
+    subprocess.Popen(  # our own viewer binary on our own file
+        [viewer, str(path)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,  # outlives the run; Ctrl-C in the terminal does not kill it
+    )
+    return True
 
 
 def snapshot_step(tr: Mapping[str, np.ndarray]) -> int | None:

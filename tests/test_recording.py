@@ -5,6 +5,9 @@ status; interrupted and diverged runs still leave a readable, marked recording."
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +53,16 @@ def read_rrd(path: Path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str
     return temporal, static, len(reader.blueprints())
 
 
+def rerun_verify(path: Path) -> None:
+    """``rerun rrd verify`` (the viewer's own loader) accepts the file, where the CLI is."""
+    exe = Path(sys.executable).with_name("rerun")
+    if not exe.is_file():
+        return
+    proc = subprocess.run([str(exe), "rrd", "verify", str(path)], capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
 def series(temporal: dict[str, dict[str, list]], entity: str) -> np.ndarray:
     return np.array([row[0] for row in temporal[entity]["Scalars:scalars"]])
 
@@ -74,6 +87,7 @@ def test_run_writes_a_recording_that_reads_back(analytic_run: tuple[Any, Any, Pa
     spec, rec, path = analytic_run
     assert path.is_file() and rec.summary["recording"] == recording.RECORDING
     assert not list(path.parent.glob(".recording*"))  # no temp file left behind
+    rerun_verify(path)
     temporal, static, blueprints = read_rrd(path)
     tr = rec.trajectory
     assert blueprints == 1
@@ -165,6 +179,7 @@ def test_cut_short_run_leaves_a_marked_recording(
     summary = results.read_summary(tmp_path / results.SUMMARY)
     assert summary["interrupted"] is True and reason in summary["error"]
     assert summary["recording"] == recording.RECORDING
+    rerun_verify(tmp_path / recording.RECORDING)
     temporal, static, _ = read_rrd(tmp_path / recording.RECORDING)
     assert static["/run/status"]["status"] == ["interrupted"]
     assert reason in static["/run/status"]["error"][0]
@@ -280,10 +295,6 @@ else:
 
 
 def test_offscreen_snapshot_with_egl() -> None:
-    import os
-    import subprocess
-    import sys
-
     env = {**os.environ, "MUJOCO_GL": "egl"}
     out = subprocess.run([sys.executable, "-c", SNAPSHOT_SCRIPT], env=env, capture_output=True,
                          text=True, timeout=120, check=True).stdout.strip()  # fmt: skip
