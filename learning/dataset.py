@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -35,7 +36,8 @@ class ResidualDataset:
 
     ``nominal_params`` are the ``TruckParams`` the residual was computed against;
     ``seeds`` the seeds of whatever generated the data; ``model_hash`` identifies the plant
-    model (e.g. sha256 of the MJCF, or ``"analytic-paper"``); ``source`` is free text.
+    model (e.g. sha256 of the MJCF, or ``"analytic-paper"``); ``source`` is free text;
+    ``info`` free JSON-serialisable provenance (excitation settings, episodes, ...).
     """
 
     feature_set: FeatureSet
@@ -48,6 +50,7 @@ class ResidualDataset:
     model_hash: str = ""
     source: str = ""
     target_names: tuple[str, ...] = field(default=TARGET_NAMES)
+    info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         n = len(self.samples)
@@ -86,6 +89,7 @@ class ResidualDataset:
             seeds=self.seeds,
             model_hash=self.model_hash,
             source=self.source,
+            info=self.info,
         )
 
     def without_training_wheel(self) -> ResidualDataset:
@@ -103,6 +107,22 @@ class ResidualDataset:
             seeds=self.seeds,
             model_hash=self.model_hash,
             source=self.source,
+            info=self.info,
+        )
+
+    def with_nominal(
+        self, variant: NominalVariant, params: TruckParams | None = None
+    ) -> ResidualDataset:
+        """Same samples and features, targets recomputed against another nominal model."""
+        return make_dataset(
+            self.samples,
+            params or self.nominal_params,
+            feature_set=self.feature_set,
+            nominal_variant=variant,
+            seeds=self.seeds,
+            model_hash=self.model_hash,
+            source=self.source,
+            info=self.info,
         )
 
     def params_dict(self) -> dict[str, float]:
@@ -118,6 +138,7 @@ def make_dataset(
     seeds: tuple[int, ...] = (),
     model_hash: str = "",
     source: str = "",
+    info: dict[str, Any] | None = None,
 ) -> ResidualDataset:
     """A data set of ``samples``: features by ``feature_set.build``, targets by
     ``learning.residuals.residual_targets`` against ``nominal_params``."""
@@ -132,6 +153,7 @@ def make_dataset(
         seeds=tuple(int(s) for s in seeds),
         model_hash=model_hash,
         source=source,
+        info=dict(info or {}),
     )
 
 

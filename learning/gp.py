@@ -95,6 +95,8 @@ class GPMetadata:
     model_hash: str = ""
     source: str = ""
     nominal_params: dict[str, float] = field(default_factory=dict)
+    # free provenance (e.g. the command that reproduces the file, the data file's hash)
+    extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -272,6 +274,32 @@ class HeldOutMetrics:
     rmse_gp: np.ndarray
     coverage_2sigma: np.ndarray
     nll: np.ndarray
+
+
+def cholesky_factors(
+    x_train: np.ndarray,
+    length_scales: np.ndarray,
+    signal_variance: np.ndarray,
+    noise_variance: np.ndarray,
+    jitter: float,
+) -> np.ndarray:
+    """Lower Cholesky factors (3, N, N) of K_o = s2_o exp(-1/2 |z - z'|^2_{W_o}) + (n2_o +
+    jitter) I on the standardised inputs ``x_train`` (N, d), built the way scikit-learn's
+    ``GaussianProcessRegressor.fit`` builds ``L_`` (pdist of Z / l, then
+    ``cholesky(lower=True)``), so a model saved without its factors predicts the same.
+    Raises ``numpy.linalg.LinAlgError`` if a K_o is not positive definite."""
+    from scipy.linalg import cholesky
+    from scipy.spatial.distance import pdist, squareform
+
+    Z = np.asarray(x_train, dtype=np.float64)
+    n = Z.shape[0]
+    out = np.empty((3, n, n))
+    for o in range(3):
+        d2 = squareform(pdist(Z / length_scales[o], metric="sqeuclidean"))
+        K = signal_variance[o] * np.exp(-0.5 * d2)
+        K[np.diag_indices_from(K)] += noise_variance[o] + jitter
+        out[o] = cholesky(K, lower=True, check_finite=False)
+    return out
 
 
 def _scale(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,6 +1,7 @@
 """Save and load data sets and GP models as ``.npz`` files, never with pickle.
 
-Format (schema version ``SCHEMA_VERSION``). One ``.npz`` (zip) archive per object holding
+Format (schema version ``SCHEMA_VERSION`` = 2; version 1 files still load). One ``.npz``
+(zip) archive per object holding
 only numeric arrays plus one ``uint8`` array ``__meta_json__`` with UTF-8 JSON metadata.
 Embedding the JSON (instead of a sidecar file) keeps one file per object, so one
 ``os.replace`` makes a save atomic and metadata can never drift from its arrays.
@@ -19,13 +20,19 @@ training_wheel     bool         (N,)
 
 JSON: ``schema_version, kind, feature_set, feature_names, target_names, raw_names, units
 {features, targets, raw}, nominal_variant, nominal_params, seeds, model_hash, source,
-n_samples, content_hash``.
+n_samples, info`` (free provenance, e.g. the excitation settings; v2) ``, content_hash``.
 
 Model (``kind = "residual_gp"``): float64 arrays ``x_mean (d,), x_scale (d,), y_mean (3,),
 y_scale (3,), x_train (N, d), alpha (3, N), chol (3, N, N) lower, length_scales (3, d),
 signal_variance (3,), noise_variance (3,), log_marginal_likelihood (3,)`` (standardised
 units, see ``learning.gp``). JSON: ``schema_version, kind, feature_set, feature_names,
-output_names, nominal_variant, jitter, metadata (GPMetadata), content_hash``.
+output_names, nominal_variant, jitter, metadata (GPMetadata), factors, content_hash``.
+
+``factors`` (v2) is ``"stored"`` (the (3, N, N) Cholesky factors are in the file, as in v1)
+or ``"recomputed"``: ``chol`` is left out and rebuilt on load from ``x_train`` and the
+hyperparameters exactly as scikit-learn built it (``learning.gp.cholesky_factors``). That
+shrinks a 1000-point model from ~12 MB to ~0.1 MB for ~0.1 s of work per load; the
+predictions agree with the stored-factor model to round-off (a test checks it).
 
 ``content_hash`` is the sha256 over the arrays (sorted by name; dtype, shape, bytes) and is
 checked on load. Saves are atomic: a temporary file in the target directory, fsync,
@@ -51,11 +58,13 @@ import numpy as np
 from control.params import TruckParams
 from learning.dataset import ResidualDataset, array_digest
 from learning.features import get_feature_set
-from learning.gp import GPMetadata, ResidualGP
+from learning.gp import GPMetadata, ResidualGP, cholesky_factors
 from learning.residuals import NOMINAL_VARIANTS, TARGET_NAMES, TARGET_UNITS
 from learning.samples import RAW_COLUMNS, RAW_UNITS, Samples
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+READABLE_SCHEMA_VERSIONS = (1, 2)
+FACTORS = ("stored", "recomputed")
 META_KEY = "__meta_json__"
 KIND_DATASET = "residual_dataset"
 KIND_MODEL = "residual_gp"
@@ -78,6 +87,17 @@ _DATASET_ARRAYS = ("features", "targets", "raw", "training_wheel")
 
 class LearningFileError(ValueError):
     """A data set or model file that cannot be used; the message is one line naming it."""
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """``sha256:<hex>`` of a file's bytes (provenance: which data file a model came from)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()
 
 
 # -- writing ----------------------------------------------------------------------------------
@@ -137,6 +157,7 @@ def save_dataset(path: str | os.PathLike[str], dataset: ResidualDataset) -> Path
         },
         "nominal_variant": dataset.nominal_variant,
         "nominal_params": asdict(dataset.nominal_params),
+        "info": dict(dataset.info),
         "seeds": [int(s) for s in dataset.seeds],
         "model_hash": dataset.model_hash,
         "source": dataset.source,
@@ -145,10 +166,17 @@ def save_dataset(path: str | os.PathLike[str], dataset: ResidualDataset) -> Path
     return _atomic_savez(Path(path), arrays, meta)
 
 
-def save_model(path: str | os.PathLike[str], model: ResidualGP) -> Path:
-    """Write ``model`` atomically to ``path`` (see module docstring for the format)."""
-    arrays = {k: np.ascontiguousarray(getattr(model, k), dtype=np.float64) for k in _MODEL_ARRAYS}
+def save_model(
+    path: str | os.PathLike[str], model: ResidualGP, *, store_factors: bool = True
+) -> Path:
+    """Write ``model`` atomically to ``path`` (see module docstring for the format).
+
+    ``store_factors=False`` leaves the Cholesky factors out (``factors = "recomputed"``):
+    the file holds O(N d) instead of O(N^2) numbers (the shipped default GP uses it)."""
+    names = _MODEL_ARRAYS if store_factors else tuple(k for k in _MODEL_ARRAYS if k != "chol")
+    arrays = {k: np.ascontiguousarray(getattr(model, k), dtype=np.float64) for k in names}
     meta = {
+        "factors": "stored" if store_factors else "recomputed",
         "schema_version": SCHEMA_VERSION,
         "kind": KIND_MODEL,
         "feature_set": model.feature_set,
@@ -211,10 +239,14 @@ def _read_npz(path: Path, kind: str, names: tuple[str, ...]) -> tuple[dict[str, 
         raise _fail(path, "metadata is not a JSON object")
     if meta.get("kind") != kind:
         raise _fail(path, f"holds kind {meta.get('kind')!r}, expected {kind!r}")
-    if meta.get("schema_version") != SCHEMA_VERSION:
+    if meta.get("schema_version") not in READABLE_SCHEMA_VERSIONS:
         raise _fail(
-            path, f"schema version {meta.get('schema_version')!r}, this code reads {SCHEMA_VERSION}"
+            path,
+            f"schema version {meta.get('schema_version')!r}, this code reads "
+            f"{', '.join(map(str, READABLE_SCHEMA_VERSIONS))}",
         )
+    if kind == KIND_MODEL and meta.get("factors", "stored") == "recomputed":
+        names = tuple(k for k in names if k != "chol")
     missing = [k for k in names if k not in arrays]
     extra = sorted(set(arrays) - set(names))
     if missing or extra:
@@ -285,6 +317,7 @@ def load_dataset(path: str | os.PathLike[str]) -> ResidualDataset:
     _shape(p, arrays, "raw", (n, len(RAW_COLUMNS)))
     _shape(p, arrays, "training_wheel", (n,))
     params_dict = _need(p, meta, "nominal_params", dict)
+    info = _need(p, meta, "info", dict) if "info" in meta else {}  # v1 files have none
     seeds = _need(p, meta, "seeds", list)
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise _fail(p, "metadata 'seeds' must be a list of integers")
@@ -300,6 +333,7 @@ def load_dataset(path: str | os.PathLike[str]) -> ResidualDataset:
             seeds=tuple(seeds),
             model_hash=str(_need(p, meta, "model_hash", str)),
             source=str(_need(p, meta, "source", str)),
+            info=info,
         )
     except (TypeError, ValueError) as exc:
         raise _fail(p, f"inconsistent contents ({exc})") from None
@@ -331,10 +365,27 @@ def load_model(path: str | os.PathLike[str]) -> ResidualGP:
         "noise_variance": (3,),
         "log_marginal_likelihood": (3,),
     }.items():
-        _shape(p, arrays, name, shape)
+        if name in arrays:  # chol is absent when the factors are rebuilt below
+            _shape(p, arrays, name, shape)
     for name in ("x_scale", "y_scale", "length_scales", "signal_variance", "noise_variance"):
         if not np.all(arrays[name] > 0):
             raise _fail(p, f"array {name!r} must be > 0")
+    factors = meta.get("factors", "stored")
+    if factors not in FACTORS:
+        raise _fail(p, f"metadata 'factors' is {factors!r}, expected one of {list(FACTORS)}")
+    if factors == "recomputed":
+        try:
+            arrays["chol"] = cholesky_factors(
+                arrays["x_train"],
+                arrays["length_scales"],
+                arrays["signal_variance"],
+                arrays["noise_variance"],
+                jitter,
+            )
+        except np.linalg.LinAlgError:
+            raise _fail(
+                p, "kernel matrix is not positive definite (cannot rebuild factors)"
+            ) from None
     chol = arrays["chol"]
     if not np.all(np.diagonal(chol, axis1=1, axis2=2) > 0):
         raise _fail(p, "Cholesky factors must have a positive diagonal")

@@ -58,7 +58,7 @@ from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
 from learning.gp import ResidualGP
 from learning.residuals import TARGET_NAMES
 
-VarianceMode = Literal["exact", "lowrank"]
+VarianceMode = Literal["exact", "lowrank", "subset"]
 
 _trsv = blas.dtrsv
 _trsm = blas.dtrsm
@@ -102,6 +102,42 @@ class ResidualModel(Protocol):
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray: ...
 
 
+def _inducing_factors(
+    L: np.ndarray, noise: float, s2: float, m: int
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """Subset and quadratic form of the ``"subset"`` variance for one output.
+
+    With K = L L^T (noisy) and K_f = K - noise I (noise-free), the m points S are the pivots
+    of a greedy pivoted Cholesky of K_f (each step takes the training point worst explained
+    by those already taken, so S spreads over the data). The variance is the exact
+    posterior variance of the GP given only the observations at S:
+
+        var_S(z) = s2 - k_S^T B k_S,   B = K[S, S]^-1   (m, m; K with its noise),
+
+    which is never below the full posterior variance (conditioning on more data can only
+    shrink a Gaussian's variance). Returns (S (m,), B, max_j Nystrom residual_j / s2), the
+    residual K_f,jj - K_f[j, S] K_f[S, S]^-1 K_f[S, j] at the training points (0 at S).
+    """
+    from scipy.linalg import cho_factor, cho_solve
+
+    K = L @ L.T
+    n = K.shape[0]
+    diag = K.diagonal() - noise
+    G = np.zeros((m, n))
+    idx = np.empty(m, dtype=int)
+    for i in range(m):
+        j = int(np.argmax(diag))
+        idx[i] = j
+        row = K[j] - G[:i, j] @ G[:i]
+        row[j] -= noise  # the noise-free kernel's row
+        g = row / np.sqrt(max(diag[j], 1e-300))
+        G[i] = g
+        diag = np.maximum(diag - g * g, 0.0)
+        diag[idx[: i + 1]] = 0.0
+    B = cho_solve(cho_factor(K[np.ix_(idx, idx)], lower=True), np.eye(m))
+    return idx, np.ascontiguousarray(0.5 * (B + B.T)), float(diag.max() / s2)
+
+
 def _as_2d(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
     x = np.asarray(features, dtype=np.float64)
     single = x.ndim == 1
@@ -120,10 +156,15 @@ class ResidualPredictor:
     """
 
     def __init__(
-        self, model: ResidualGP, *, variance: VarianceMode = "exact", lowrank_tol: float = 1e-3
+        self,
+        model: ResidualGP,
+        *,
+        variance: VarianceMode = "exact",
+        lowrank_tol: float = 1e-3,
+        n_subset: int = 300,
     ) -> None:
-        if variance not in ("exact", "lowrank"):
-            raise ValueError(f"variance must be 'exact' or 'lowrank', got {variance!r}")
+        if variance not in ("exact", "lowrank", "subset"):
+            raise ValueError(f"variance must be 'exact', 'lowrank' or 'subset', got {variance!r}")
         self.model = model
         self.feature_set: FeatureSet = get_feature_set(model.feature_set)
         self.variance_mode: VarianceMode = variance
@@ -154,8 +195,19 @@ class ResidualPredictor:
         self._proj: list[np.ndarray | None] = [None, None, None]
         self.lowrank_rank = np.full(3, n)
         self.variance_error_bound = np.zeros(3)  # target units^2, upper bound (lowrank only)
+        self._ind_idx: list[np.ndarray | None] = [None, None, None]
+        self._ind_B: list[np.ndarray | None] = [None, None, None]
+        self.subset_residual = np.zeros(3)  # max Nystrom residual / s2 at the data (subset)
         for o in range(3):
             L = np.ascontiguousarray(model.chol[o])
+            if variance == "subset" and n_subset < n:
+                idx, B, resid = _inducing_factors(
+                    L, model.noise_variance[o] + model.jitter, self._s2[o], n_subset
+                )
+                self._ind_idx[o], self._ind_B[o] = idx, B
+                self.subset_residual[o] = resid
+                self.lowrank_rank[o] = idx.size
+                continue
             if variance == "lowrank":
                 lam, U = np.linalg.eigh(L @ L.T)
                 lam, U = lam[::-1], U[:, ::-1]  # descending
@@ -190,6 +242,16 @@ class ResidualPredictor:
         q = np.empty((3, n_q))
         ws: list[np.ndarray | None] = [None, None, None]
         for o in range(3):
+            idx = self._ind_idx[o]
+            if idx is not None:
+                km = E[o, idx, :] * self._s2[o]  # (M, n) kernel at the subset
+                Bk = self._ind_B[o] @ km  # type: ignore[operator]
+                q[o] = np.einsum("mn,mn->n", km, Bk)
+                if need_w:
+                    w = np.zeros((self.n_train, n_q))
+                    w[idx] = Bk
+                    ws[o] = w
+                continue
             P = self._proj[o]
             if P is not None:
                 pk = P @ E[o]  # (r, n), unscaled k
@@ -397,4 +459,33 @@ def benchmark_predictor(
     out["horizon"] = float(horizon)
     out["n_queries"] = float(n_queries)
     out["lowrank_rank_max"] = float(np.max(pred.lowrank_rank))
+    if pred.variance_mode != "exact":
+        exact = ResidualPredictor(gp, variance="exact")
+        out.update(variance_error(pred, exact, Xq[: min(500, n_queries)]))
     return out
+
+
+def variance_error(
+    approx: ResidualPredictor, exact: ResidualPredictor, features: np.ndarray
+) -> dict[str, float]:
+    """Error of an approximate latent variance against the exact one at ``features`` (n, d),
+    worst over the three outputs:
+
+    * ``var_err_prior_max`` / ``var_err_prior_p50``: |var_a - var_e| / prior variance
+      (y_scale^2 s2), max and median,
+    * ``std_rel_err_max`` / ``std_rel_err_p95``: |sigma_a / sigma_e - 1|,
+    * ``var_underestimate_frac``: fraction of (point, output) pairs with var_a < var_e
+      (a too-small variance is the unsafe direction).
+    """
+    a = approx.predict(features).variance
+    e = exact.predict(features).variance
+    prior = approx._var_scale * approx._s2  # (3,)
+    rel_prior = np.abs(a - e) / prior
+    std_rel = np.abs(np.sqrt(a) / np.sqrt(np.maximum(e, 1e-300)) - 1.0)
+    return {
+        "var_err_prior_max": float(rel_prior.max()),
+        "var_err_prior_p50": float(np.median(rel_prior)),
+        "std_rel_err_max": float(std_rel.max()),
+        "std_rel_err_p95": float(np.percentile(std_rel, 95)),
+        "var_underestimate_frac": float(np.mean(a < e * (1 - 1e-9))),
+    }

@@ -6,8 +6,24 @@ Default GP (``residual_for_plant``): ``--gp FILE`` if given; else for the analyt
 the paper's GP, 1000 excitation points of the analytic plant against the paper's nominal
 model (``learning.gp.fit_default_paper_gp``, causal features without the steer rate),
 fitted once (~20-40 s) and cached as
-``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v1.npz; for the
-twin the file shipped as ``scenarios/data/default-gp-twin.npz`` when present.
+``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v2.npz; for the
+twin the file shipped as ``scenarios/data/default-gp-twin.npz`` (1000 points of randomised
+twins, Cholesky factors rebuilt on load; the command that made it is in its metadata,
+``extra.reproduce``, and in README.md).
+
+Consistency with the controller. A GP file records the feature set, the nominal variant
+and the nominal parameters it was trained against. The controller always plans with the
+*simplified* nominal model and its own parameters (``scenarios.runner.nominal_params``).
+When the GP's nominal model differs, :class:`GPResidual` re-bases the mean onto the
+controller's model, so that controller nominal + adapted mean = GP nominal + GP mean:
+
+    mu_ctrl(q) = mu_gp(q) + a_nom,gp(q) - a_nom,ctrl(q)
+
+with a_nom from ``learning.residuals.nominal_accelerations`` at the query (d v / dt = 0:
+the query has no speed rate; the u_v parts of the planar rows cancel exactly, so this
+only drops the speed-rate part of the extended model's yaw acceleration). The variance is
+unchanged (a known shift), d mu / d roll gains the shift's derivative (central difference).
+A GP whose features need accelerations (the paper's set) is refused.
 """
 
 from __future__ import annotations
@@ -17,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from control.params import TruckParams
 from control.residual import ResidualPrediction, ResidualQuery
 
 CACHE_VERSION = "v2"
@@ -26,9 +43,15 @@ DEFAULT_POINTS = 1000
 class GPResidual:
     """ResidualModel for the controller. Features that are accelerations (the paper's
     9-D set) are not available inside the controller: the query has no accelerations, so
-    that set is refused here (DESIGN 2 item 5)."""
+    that set is refused here (DESIGN 2 item 5).
 
-    def __init__(self, predictor, name: str = "gp") -> None:  # type: ignore[no-untyped-def]
+    ``controller_params``: the controller's nominal parameters; with them (and the GP's own
+    nominal variant and parameters from the model file) the mean is re-based onto the
+    controller's simplified nominal model when the two differ (module docstring)."""
+
+    def __init__(  # type: ignore[no-untyped-def]
+        self, predictor, name: str = "gp", controller_params: TruckParams | None = None
+    ) -> None:
         self.predictor = predictor
         self.name = name
         self.columns = predictor.feature_set.columns
@@ -37,6 +60,35 @@ class GPResidual:
             raise ValueError(
                 f"the GP's feature set needs accelerations {bad}; the controller cannot supply them (use the causal set)"
             )
+        model = getattr(predictor, "model", None)
+        self.gp_variant: str = getattr(model, "nominal_variant", "simplified")
+        recorded = getattr(getattr(model, "metadata", None), "nominal_params", None) or {}
+        self.gp_params: TruckParams | None = TruckParams(**recorded) if recorded else None
+        self.controller_params = controller_params
+        base = controller_params or self.gp_params
+        if self.gp_variant != "simplified" and base is None:
+            raise ValueError(
+                f"the GP was trained against the {self.gp_variant} nominal model but records no "
+                "nominal parameters: cannot re-base it onto the controller's simplified model"
+            )
+        gp_params = self.gp_params or base
+        self.rebase: bool = self.gp_variant != "simplified" or (
+            controller_params is not None and gp_params != controller_params
+        )
+        self._gp_params, self._ctrl_params = gp_params, base
+
+    def _shift(self, q: ResidualQuery, roll: np.ndarray) -> np.ndarray:
+        """a_nom,gp - a_nom,ctrl at the query with ``roll`` (n, 3)."""
+        from learning.residuals import nominal_accelerations
+
+        yaw = np.arctan2(np.asarray(q.y_dot, float), np.asarray(q.x_dot, float))
+        common = dict(
+            speed=q.speed, yaw=yaw, roll=roll, roll_rate=q.roll_rate, steer=q.steer,
+            steer_rate=q.steer_rate, speed_rate=np.zeros_like(roll),
+        )  # fmt: skip
+        gp = nominal_accelerations(self._gp_params, variant=self.gp_variant, **common)  # type: ignore[arg-type]
+        ctrl = nominal_accelerations(self._ctrl_params, variant="simplified", **common)  # type: ignore[arg-type]
+        return gp - ctrl
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
         return np.column_stack([np.asarray(getattr(q, c), dtype=float) for c in self.columns])
@@ -60,7 +112,16 @@ class GPResidual:
             if grad is None
             else grad @ self.predictor.feature_set.roll_jacobian()
         )
-        return ResidualPrediction(np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(droll))
+        mean, var, droll = np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(droll)
+        if self.rebase:
+            roll = np.asarray(query.roll, dtype=float)
+            mean = mean + self._shift(query, roll)
+            if roll_gradient:
+                eps = 1e-6  # [rad]; the shift is smooth, so a central difference is ample
+                droll = droll + (
+                    self._shift(query, roll + eps) - self._shift(query, roll - eps)
+                ) / (2 * eps)
+        return ResidualPrediction(mean, var, droll)
 
 
 def cache_dir() -> Path:
@@ -97,6 +158,7 @@ def residual_for_plant(plant: str, gp_path: Path | None, variance: str = "lowran
 
     from learning.io import load_model
     from learning.predictor import ResidualPredictor
+    from scenarios.runner import nominal_params
 
     if gp_path is None:
         gp_path = ensure_default_analytic_gp() if plant == "analytic" else default_gp_path(plant)
@@ -105,4 +167,8 @@ def residual_for_plant(plant: str, gp_path: Path | None, variance: str = "lowran
         limits=1
     ):  # the eigendecompositions: 1 s on one thread, 35 s on two contended
         predictor = ResidualPredictor(model, variance=variance)  # type: ignore[arg-type]
-    return GPResidual(predictor, name=f"gp:{Path(gp_path).name}:{variance}")
+    return GPResidual(
+        predictor,
+        name=f"gp:{Path(gp_path).name}:{variance}",
+        controller_params=nominal_params(plant),
+    )

@@ -1,0 +1,347 @@
+"""``skistunt collect | train | evaluate``: residual data, GP fit and held-out evaluation.
+
+``scenarios.cli`` passes the arguments after the subcommand to :func:`collect`,
+:func:`train` or :func:`evaluate`; each returns an exit code (0 ok, 2 bad input: one line
+``skistunt: error: FILE: problem`` on stderr, no traceback, nothing unpickled)::
+
+    skistunt collect --plant twin|analytic --samples N --seed S [--randomize]
+                     [--features causal|causal_no_rate|paper] [--nominal simplified|extended]
+                     [--stride K] [--episode-s T] [--quiet] --out FILE.npz
+    skistunt train DATA.npz --out MODEL.npz [--features ...] [--nominal ...]
+                   [--max-samples N] [--holdout DATA2.npz] [--seed S] [--store-factors]
+                   [--keep-training-wheel] [--quiet]
+    skistunt evaluate MODEL.npz DATA.npz [--json] [--include-training-wheel]
+
+``train`` writes MODEL.npz and MODEL.report.json (hyperparameters in physical units, held-out
+rmse / coverage / NLL per output, fit time). The model records its feature set, nominal
+variant and nominal parameters; ``evaluate`` recomputes the data's features and residual
+targets from the raw columns with exactly those, so a model is never scored against a
+nominal model it was not trained for. ``evaluate --json`` prints one JSON object as its last
+stdout line: ``{"x_dd": {"rmse_nominal", "rmse_gp", "coverage_2sigma", "nll", "n"}, ...}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shlex
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PROG = "skistunt"
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+class UsageError(Exception):
+    """Bad command-line input (exit 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _guard(fn: Callable[[list[str]], int]) -> Callable[[Sequence[str]], int]:
+    """Turn bad input (usage, unreadable or invalid files) into one line and exit 2."""
+
+    def run(argv: Sequence[str]) -> int:
+        from learning.io import LearningFileError
+
+        try:
+            return fn(list(argv))
+        except SystemExit as exc:  # --help
+            return int(exc.code or 0)
+        except (UsageError, LearningFileError) as exc:
+            print(f"{PROG}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+
+    run.__name__, run.__doc__ = fn.__name__, fn.__doc__
+    return run
+
+
+def _out_path(value: str, what: str = "--out") -> Path:
+    p = Path(value)
+    if p.suffix != ".npz":
+        raise UsageError(f"{what} {value}: must end in .npz")
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise UsageError(f"{what} {value}: directory {parent} does not exist")
+    if p.is_dir():
+        raise UsageError(f"{what} {value}: is a directory")
+    return p
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {v}")
+    return v
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _command_line(cmd: str, argv: Sequence[str]) -> str:
+    return shlex.join([PROG, cmd, *argv])
+
+
+def report_path(model_path: Path) -> Path:
+    """MODEL.npz -> MODEL.report.json (beside the model)."""
+    return model_path.with_name(model_path.stem + ".report.json")
+
+
+# --------------------------------------------------------------------------- collect
+def _collect(argv: list[str]) -> int:
+    """Excitation data on a plant -> residual data set (.npz)."""
+    from learning.dataset import make_dataset
+    from learning.features import FEATURE_SETS
+    from learning.io import save_dataset
+    from learning.residuals import NOMINAL_VARIANTS
+    from scenarios.excitation import ExcitationConfig, collect_excitation, excitation_info
+
+    ap = _Parser(prog=f"{PROG} collect", description="collect excitation data on a plant")
+    ap.add_argument("--plant", choices=("twin", "analytic"), default="twin")
+    ap.add_argument("--samples", type=_positive_int, default=1000, metavar="N")
+    ap.add_argument("--seed", type=int, default=0, metavar="S")
+    ap.add_argument("--randomize", action="store_true", help="a randomised twin per episode")
+    ap.add_argument("--features", choices=tuple(FEATURE_SETS), default="causal")
+    ap.add_argument("--nominal", choices=NOMINAL_VARIANTS, default="simplified")
+    ap.add_argument("--stride", type=_positive_int, default=None, metavar="K",
+                    help="one sample every K control periods")  # fmt: skip
+    ap.add_argument("--episode-s", type=float, default=None, metavar="T")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    ap.add_argument("--out", required=True, metavar="FILE.npz")
+    args = ap.parse_args(argv)
+    out = _out_path(args.out)
+    if args.samples > 1_000_000:
+        raise UsageError(f"--samples {args.samples}: at most 1000000")
+    if args.randomize and args.plant == "analytic":
+        raise UsageError("--randomize needs --plant twin (the analytic plant has no randomisation)")
+    changes: dict[str, Any] = {}
+    if args.stride is not None:
+        changes["stride"] = args.stride
+    if args.episode_s is not None:
+        if not (math.isfinite(args.episode_s) and args.episode_s > 1.0):
+            raise UsageError(f"--episode-s {args.episode_s}: must be > 1 s")
+        changes["episode_s"] = args.episode_s
+    cfg = ExcitationConfig(**changes)
+
+    t0 = time.perf_counter()
+    try:
+        res = collect_excitation(
+            args.plant, args.samples, args.seed, randomize=args.randomize, config=cfg,
+            progress=not args.quiet,
+        )  # fmt: skip
+    except RuntimeError as exc:  # every episode failing: the setup, not the input
+        print(f"{PROG}: collect failed: {exc}", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - t0
+    info = excitation_info(
+        res, cfg, plant=args.plant, randomize=args.randomize, seed=args.seed,
+        command=_command_line("collect", argv), wall_s=round(wall, 3),
+    )  # fmt: skip
+    ds = make_dataset(
+        res.samples,
+        res.nominal_params,
+        feature_set=args.features,
+        nominal_variant=args.nominal,
+        seeds=(args.seed, *res.episode_seeds),
+        model_hash=res.model_hash,
+        source=f"scenarios.excitation on the {args.plant} plant"
+        + (" (randomised per episode)" if args.randomize else ""),
+        info=info,
+    )
+    save_dataset(out, ds)
+    tw = int(ds.training_wheel.sum())
+    print(f"{len(ds)} samples from {len(res.episodes)} episodes in {wall:.1f} s -> {out} "
+          f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
+    print(f"episode ends: {info['episode_ends']}; training-wheel samples: {tw}")
+    rms = np.sqrt(np.mean(ds.targets**2, axis=0))
+    meas = np.sqrt(np.mean(np.column_stack([ds.samples[c] for c in ds.target_names]) ** 2, 0))
+    print(f"nominal: {args.nominal}, {ds.nominal_params}")
+    for name, r, m in zip(ds.target_names, rms, meas, strict=True):
+        print(f"  {name:8s} rms measured {m:8.4f}   rms residual {r:8.4f}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- train
+def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any = None) -> Any:
+    """Re-featurise / re-target a data set from its raw columns if asked."""
+    if variant is not None and (variant != ds.nominal_variant or params is not None):
+        ds = ds.with_nominal(variant, params)
+    if feature_set is not None and feature_set != ds.feature_set.name:
+        ds = ds.with_feature_set(feature_set)
+    return ds
+
+
+def _usable(ds: Any, keep_tw: bool, path: Path, minimum: int) -> Any:
+    out = ds if keep_tw else ds.without_training_wheel()
+    if len(out) < minimum:
+        raise UsageError(
+            f"{path}: {len(out)} usable samples "
+            f"({len(ds) - len(out)} of {len(ds)} touch the training wheel), need >= {minimum}"
+        )
+    return out
+
+
+def _train(argv: list[str]) -> int:
+    """Fit one GP per output on a data set; write MODEL.npz and MODEL.report.json."""
+    from learning.features import FEATURE_SETS
+    from learning.gp import GPConfig, fit_dataset
+    from learning.io import file_digest, load_dataset, save_model
+    from learning.residuals import NOMINAL_VARIANTS
+
+    ap = _Parser(prog=f"{PROG} train", description="fit the GP residual model")
+    ap.add_argument("data", metavar="DATA.npz")
+    ap.add_argument("--out", required=True, metavar="MODEL.npz")
+    ap.add_argument("--features", choices=tuple(FEATURE_SETS), default=None,
+                    help="default: the data file's")  # fmt: skip
+    ap.add_argument("--nominal", choices=NOMINAL_VARIANTS, default=None,
+                    help="default: the data file's")  # fmt: skip
+    ap.add_argument("--max-samples", type=_positive_int, default=1000, metavar="N")
+    ap.add_argument("--holdout", default=None, metavar="DATA2.npz",
+                    help="held-out data (default: a random 20 %% of DATA)")  # fmt: skip
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--store-factors", action="store_true",
+                    help="store the Cholesky factors (O(N^2) file) instead of rebuilding them")  # fmt: skip
+    ap.add_argument("--keep-training-wheel", action="store_true")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    out = _out_path(args.out)
+    data_path = Path(args.data)
+    ds = _usable(
+        _prepare(load_dataset(data_path), args.features, args.nominal),
+        args.keep_training_wheel,
+        data_path,
+        3,
+    )
+    val = None
+    if args.holdout is not None:
+        hp = Path(args.holdout)
+        hold = load_dataset(hp)
+        # the held-out residual is taken against the training data's nominal model
+        hold = _prepare(hold, ds.feature_set.name, ds.nominal_variant, ds.nominal_params)
+        val = _usable(hold, args.keep_training_wheel, hp, 1)
+    if not args.quiet:
+        n_fit = min(args.max_samples, len(ds) if val is not None else round(0.8 * len(ds)))
+        print(f"fitting 3 GPs on {n_fit} points ({ds.feature_set.name} features, "
+              f"{ds.nominal_variant} nominal) ...", file=sys.stderr, flush=True)  # fmt: skip
+    cfg = GPConfig(max_points=args.max_samples, seed=args.seed)
+    fit = fit_dataset(ds, cfg, validation=val, drop_training_wheel=not args.keep_training_wheel)
+    extra = {
+        "command": _command_line("train", argv),
+        "data_file": data_path.name,
+        "data_file_sha256": file_digest(data_path),
+        "data_command": ds.info.get("command", ""),
+        "holdout_file": None if args.holdout is None else Path(args.holdout).name,
+        "plant": ds.info.get("plant", ""),
+    }
+    model = replace(fit.model, metadata=replace(fit.model.metadata, extra=extra))
+    save_model(out, model, store_factors=args.store_factors)
+    report = {
+        "model": out.name,
+        "feature_set": model.feature_set,
+        "feature_names": list(model.feature_names),
+        "nominal_variant": model.nominal_variant,
+        "nominal_params": model.metadata.nominal_params,
+        "n_train": fit.report.n_train,
+        "n_holdout": fit.report.n_holdout,
+        "holdout": "file " + Path(args.holdout).name if args.holdout else "random 20 % split",
+        "fit_time_s": fit.report.fit_time_s,
+        "outputs": [asdict(o) for o in fit.report.outputs],
+        "warnings": list(fit.report.warnings),
+        "metadata": model.metadata.to_json_dict(),
+    }
+    rp = report_path(out)
+    _atomic_write_text(rp, json.dumps(report, indent=2) + "\n")
+    print(fit.report.summary())
+    for o in fit.report.outputs:
+        ls = ", ".join(f"{k} {v:.3g}" for k, v in o.length_scales.items())
+        print(f"  {o.name:8s} length scales: {ls}")
+    print(f"model -> {out} ({out.stat().st_size / 1024:.0f} KiB), report -> {rp}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- evaluate
+def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path | None = None):
+    """Metrics of ``model`` on ``ds`` re-targeted to the model's own nominal model and
+    feature set: (``learning.gp.HeldOutMetrics``, the data set used)."""
+    from control.params import TruckParams
+    from learning.gp import evaluate
+
+    params = TruckParams(**model.metadata.nominal_params) if model.metadata.nominal_params else None
+    ds = _prepare(ds, model.feature_set, model.nominal_variant, params)
+    ds = _usable(ds, keep_tw, path or Path("data"), 1)
+    return evaluate(model, ds.features, ds.targets), ds
+
+
+def _evaluate(argv: list[str]) -> int:
+    """Score a model on a data set: rmse of the nominal model and of nominal + GP, 2-sigma
+    coverage and NLL per output."""
+    from learning.io import load_dataset, load_model
+    from learning.residuals import TARGET_NAMES, TARGET_UNITS
+
+    ap = _Parser(prog=f"{PROG} evaluate", description="evaluate a GP model on data")
+    ap.add_argument("model", metavar="MODEL.npz")
+    ap.add_argument("data", metavar="DATA.npz")
+    ap.add_argument("--json", action="store_true", help="last line: one JSON object")
+    ap.add_argument("--include-training-wheel", action="store_true")
+    args = ap.parse_args(argv)
+    model = load_model(Path(args.model))
+    raw = load_dataset(Path(args.data))
+    if model.metadata.model_hash and raw.model_hash and model.metadata.model_hash != raw.model_hash:
+        print(f"note: {args.data} comes from another plant model than the GP's training data",
+              file=sys.stderr)  # fmt: skip
+    m, ds = evaluate_model_on(model, raw, keep_tw=args.include_training_wheel, path=Path(args.data))
+    print(f"model {args.model}: {model.feature_set} features, {model.nominal_variant} nominal, "
+          f"N_train = {model.n_train}")  # fmt: skip
+    print(f"data  {args.data}: {len(ds)} samples used ({len(raw) - len(ds)} training-wheel "
+          f"samples left out)")  # fmt: skip
+    print(f"{'output':8s} {'unit':8s} {'rmse nominal':>13s} {'rmse GP':>10s} {'cut':>6s} "
+          f"{'cover 2s':>9s} {'NLL':>8s}")  # fmt: skip
+    result: dict[str, dict[str, float]] = {}
+    for o, (name, unit) in enumerate(zip(TARGET_NAMES, TARGET_UNITS, strict=True)):
+        rn, rg = float(m.rmse_nominal[o]), float(m.rmse_gp[o])
+        cut = 1.0 - rg / rn if rn > 0 else 0.0
+        print(f"{name:8s} {unit:8s} {rn:13.4f} {rg:10.4f} {100 * cut:5.1f}% "
+              f"{float(m.coverage_2sigma[o]):9.3f} {float(m.nll[o]):8.3f}")  # fmt: skip
+        result[name] = {
+            "rmse_nominal": rn,
+            "rmse_gp": rg,
+            "coverage_2sigma": float(m.coverage_2sigma[o]),
+            "nll": float(m.nll[o]),
+            "n": len(ds),
+        }
+    if args.json:
+        print(json.dumps(result, sort_keys=False))
+    return EXIT_OK
+
+
+collect = _guard(_collect)
+train = _guard(_train)
+evaluate = _guard(_evaluate)
