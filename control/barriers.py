@@ -152,6 +152,56 @@ def obstacle_hocbf(
     return ObstacleHocbf(h=h, h_dot=h_dot, value=value, d_p=d_p, d_u=d_u)
 
 
+@dataclass(frozen=True)
+class ObstacleHocbfBatch:
+    """``obstacle_hocbf`` for n obstacles at H points at once; fields as there, with
+    shapes h, h_dot, value (n, H), d_p (n, H, 4), d_u (n, H, 2)."""
+
+    h: np.ndarray
+    h_dot: np.ndarray
+    value: np.ndarray
+    d_p: np.ndarray
+    d_u: np.ndarray
+
+
+def obstacle_hocbf_batch(
+    p: np.ndarray,
+    u: np.ndarray,
+    accel_offset: np.ndarray,
+    centers: np.ndarray,
+    rho: np.ndarray,
+    gains: HocbfGains,
+    margin: np.ndarray,
+) -> ObstacleHocbfBatch:
+    """``obstacle_hocbf`` vectorised over points and obstacles (the same formulas, one numpy
+    call each, for the MPC's n obstacles x H steps): p (H, 4), u and accel_offset (H, 2),
+    centers (n, 2), rho and margin (n,). The scalar function stays the readable reference."""
+    dx = p[None, :, 0] - centers[:, 0, None]  # (n, H)
+    dy = p[None, :, 1] - centers[:, 1, None]
+    vx, vy = p[:, 2], p[:, 3]  # (H,)
+    uv, uy = u[:, 0], u[:, 1]
+    v = np.maximum(np.hypot(vx, vy), 1e-6)
+    v3 = v * v * v
+    ax = vx / v * uv - vy * uy + accel_offset[:, 0]
+    ay = vy / v * uv + vx * uy + accel_offset[:, 1]
+    j00, j01 = uv * vy * vy / v3, -uv * vx * vy / v3 - uy
+    j10, j11 = -uv * vx * vy / v3 + uy, uv * vx * vx / v3
+    k0, k1 = gains.k0, gains.k1
+    h = dx * dx + dy * dy - (rho * rho)[:, None] - margin[:, None]
+    h_dot = 2.0 * (dx * vx + dy * vy)
+    h_dd = 2.0 * (vx * vx + vy * vy) + 2.0 * (dx * ax + dy * ay)
+    value = h_dd + k1 * h_dot + k0 * h
+    d_p = np.empty((*dx.shape, 4))
+    d_p[..., 0] = 2.0 * ax + 2.0 * k1 * vx + 2.0 * k0 * dx
+    d_p[..., 1] = 2.0 * ay + 2.0 * k1 * vy + 2.0 * k0 * dy
+    d_p[..., 2] = 4.0 * vx + 2.0 * (dx * j00 + dy * j10) + 2.0 * k1 * dx
+    d_p[..., 3] = 4.0 * vy + 2.0 * (dx * j01 + dy * j11) + 2.0 * k1 * dy
+    d_u = np.empty((*dx.shape, 2))
+    d_u[..., 0] = h_dot / v
+    d_u[..., 1] = 2.0 * (-dx * vy + dy * vx)
+    return ObstacleHocbfBatch(h=h, h_dot=h_dot, value=value, d_p=d_p, d_u=d_u)
+
+
 def head_on_alignment(pos: np.ndarray, yaw: float, center: np.ndarray, rho: float) -> float:
     """Lateral offset of the obstacle centre from the heading line, over rho (signed,
     > 0 = centre to the left). |value| << 1 with the obstacle ahead is the head-on

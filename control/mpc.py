@@ -26,7 +26,7 @@ Cost (least squares, the paper's W1, W2 on chi = [x, y, roll, x_dot, y_dot, roll
     sum_{k=1..H} |W1^(1/2) (chi_d,k - chi_k)|^2 + sum_k |W2^(1/2) (u_k - u_nom,k)|^2 + w_s 1^T S.
 
 Constraints:
-    obstacle HOCBF at each step:  psi_i(s_k, u_k) >= -s_ik,  s_ik >= 0 (``hocbf_terms``),
+    obstacle HOCBF at each step:  psi_i(s_k, u_k) >= -s_ik,  s_ik >= 0 (``hocbf_rows``),
     BEM roll band: roll_min <= atan(-v u_yaw,k / g) <= roll_max  (bounds on u_yaw,k),
     speed band: |u_v,k - u_v,nom,k| <= speed_band  (the paper holds v constant),
     plan rate: |u_yaw,k - u_yaw,k-1| <= u_yaw_step_max (u_yaw,-1 = last cycle's plan).
@@ -36,10 +36,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
-from control.barriers import HocbfGains, obstacle_hocbf
+from control.barriers import HocbfGains, obstacle_hocbf_batch
 from control.qp import QPData, QPShape
 
 STATE_DIM = 6
@@ -72,6 +73,8 @@ class RollLoopModel:
 
 @dataclass(frozen=True)
 class StepLinearization:
+    """One prediction step (``closed_loop_step``)."""
+
     s_next: np.ndarray  # (6,)
     a_mat: np.ndarray  # (6, 6) d s_next / d s
     b_mat: np.ndarray  # (6, 2) d s_next / d u
@@ -80,102 +83,149 @@ class StepLinearization:
     da_du: np.ndarray  # (2, 2)
 
 
+@dataclass(frozen=True)
+class ClosedLoopRollout:
+    """The nominal rollout s_{k+1} = step(s_k, u_k), k = 0..H-1, and each step's Jacobians
+    (at (s_k, u_k)); fields as in ``StepLinearization`` with a leading axis H."""
+
+    s: np.ndarray  # (H+1, 6), s[0] = s0
+    a_mat: np.ndarray  # (H, 6, 6)
+    b_mat: np.ndarray  # (H, 6, 2)
+    accel: np.ndarray  # (H, 2)
+    da_ds: np.ndarray  # (H, 2, 6)
+    da_du: np.ndarray  # (H, 2, 2)
+
+
+def closed_loop_rollout(
+    s0: np.ndarray, u: np.ndarray, accel_offset: np.ndarray, model: RollLoopModel, dt: float
+) -> ClosedLoopRollout:
+    """Roll the prediction model (module docstring) out from s0 (6,) under u (H, 2) with
+    the GP offset accel_offset (H, 2), and linearise every step.
+
+    The rollout is sequential, so each step runs on plain floats (a numpy call costs ~1 us
+    here, a float operation ~50 ns) and yields the state and the Jacobian entries that are
+    not constant; the (H, 6, 6) and (H, 6, 2) matrices are then filled for all steps at once.
+    Derivatives, with q = -v u_yaw / g and d/dx written x':
+        roll_e' : d/dv = (-u_yaw / g) / (1 + q^2),  d/du_yaw = (-v / g) / (1 + q^2)
+        roll_dd': [vx, vy] kp roll_e_v [c, s],  roll -kp,  w -kd,  u_yaw kp roll_e_uyaw
+        lat'    = roll_dd' / (K2 cos roll), and for roll
+                  (-kp - K1 cos roll) / (K2 cos roll) + lat tan roll
+        [c, s]' : d c/d[vx, vy] = [vy^2, -vx vy] / v^3,  d s/d[vx, vy] = [-vx vy, vx^2] / v^3
+        a'      = u_v [c, s]' + lat [-s, c]' + [-s, c] lat'  (+ [c, s] for u_v)
+    and the step's Jacobians follow from pos+ = pos + dt vel + dt^2/2 a, vel+ = vel + dt a,
+    w+ = w + dt roll_dd, roll+ = roll + dt w+."""
+    g, kp, kd = model.gravity, model.kp, model.kd
+    k1, k2, mu, re_off = model.k_gravity, model.k_steer, model.roll_mu, model.roll_e_offset
+    h2 = 0.5 * dt * dt
+    s = tuple(float(v) for v in s0)
+    states = [s]
+    # per step: d[ax, ay]/d[vx, vy, roll, w] (8), d roll_dd/d[vx, vy, roll, w] (4),
+    # d[ax, ay]/d[u_v, u_yaw] row-major (4), d roll_dd/d u_yaw, ax, ay
+    coefs: list[tuple[float, ...]] = []
+    for (uv, uy), (ox, oy) in zip(u.tolist(), accel_offset.tolist(), strict=True):
+        x, y, vx, vy, r, w = s
+        v = max(math.hypot(vx, vy), 1e-3)
+        c, sn = vx / v, vy / v
+        q = -v * uy / g
+        den = 1.0 + q * q
+        re = math.atan(q) + re_off
+        dre_dv, dre_duy = (-uy / g) / den, (-v / g) / den
+        rdd = -kp * (r - re) - kd * w
+        drdd_vx, drdd_vy, drdd_uy = kp * dre_dv * c, kp * dre_dv * sn, kp * dre_duy
+        cr = math.cos(r)
+        k2c = k2 * cr
+        lat = (rdd - k1 * math.sin(r) - mu) / k2c
+        dlat_r = (-kp - k1 * cr) / k2c + lat * math.tan(r)
+        dlat_w, dlat_vx, dlat_vy, dlat_uy = -kd / k2c, drdd_vx / k2c, drdd_vy / k2c, drdd_uy / k2c
+        v3 = v * v * v
+        dc_vx, dc_vy = vy * vy / v3, -vx * vy / v3
+        ds_vx, ds_vy = -vx * vy / v3, vx * vx / v3
+        nx, ny = -sn, c  # left normal of the heading
+        ax = uv * c + lat * nx + ox
+        ay = uv * sn + lat * ny + oy
+        w_next = w + dt * rdd
+        s = (x + dt * vx + h2 * ax, y + dt * vy + h2 * ay, vx + dt * ax, vy + dt * ay)
+        s += (r + dt * w_next, w_next)
+        states.append(s)
+        coefs.append(
+            (
+                uv * dc_vx - lat * ds_vx + nx * dlat_vx,
+                uv * dc_vy - lat * ds_vy + nx * dlat_vy,
+                nx * dlat_r,
+                nx * dlat_w,
+                uv * ds_vx + lat * dc_vx + ny * dlat_vx,
+                uv * ds_vy + lat * dc_vy + ny * dlat_vy,
+                ny * dlat_r,
+                ny * dlat_w,
+                drdd_vx,
+                drdd_vy,
+                -kp,
+                -kd,
+                c,
+                nx * dlat_uy,
+                sn,
+                ny * dlat_uy,
+                drdd_uy,
+                ax,
+                ay,
+            )
+        )
+    h = len(coefs)
+    cf = np.array(coefs, dtype=float).reshape(h, 19)
+    da_ds = np.zeros((h, 2, STATE_DIM))  # a does not depend on the position
+    da_ds[:, :, 2:] = cf[:, :8].reshape(h, 2, 4)
+    drdd = cf[:, 8:12]  # d roll_dd / d [vx, vy, roll, w]
+    da_du = cf[:, 12:16].reshape(h, 2, INPUT_DIM)
+    a_mat = np.repeat(np.eye(STATE_DIM)[None], h, axis=0)
+    a_mat[:, 0, 2] = a_mat[:, 1, 3] = dt
+    a_mat[:, 0:2] += h2 * da_ds
+    a_mat[:, 2:4] += dt * da_ds
+    a_mat[:, 5, 2:] += dt * drdd
+    a_mat[:, 4] += dt * a_mat[:, 5]  # roll+ = roll + dt w+
+    b_mat = np.zeros((h, STATE_DIM, INPUT_DIM))
+    b_mat[:, 0:2] = h2 * da_du
+    b_mat[:, 2:4] = dt * da_du
+    b_mat[:, 5, 1] = dt * cf[:, 16]
+    b_mat[:, 4, 1] = dt * b_mat[:, 5, 1]
+    return ClosedLoopRollout(
+        s=np.array(states, dtype=float).reshape(h + 1, STATE_DIM),
+        a_mat=a_mat,
+        b_mat=b_mat,
+        accel=cf[:, 17:19],
+        da_ds=da_ds,
+        da_du=da_du,
+    )
+
+
 def closed_loop_step(
     s: np.ndarray, u: np.ndarray, accel_offset: np.ndarray, model: RollLoopModel, dt: float
 ) -> StepLinearization:
-    """One prediction step and its Jacobians (formulas in the module docstring)."""
-    vx, vy, r, w = float(s[2]), float(s[3]), float(s[4]), float(s[5])
-    uv, uy = float(u[0]), float(u[1])
-    v = max(math.hypot(vx, vy), 1e-3)
-    c, sn = vx / v, vy / v
-    g = model.gravity
-    q = -v * uy / g
-    den = 1.0 + q * q
-    re = math.atan(q) + model.roll_e_offset
-    dre_dv, dre_duy = (-uy / g) / den, (-v / g) / den
-    rdd = -model.kp * (r - re) - model.kd * w
-    # d rdd / d [vx, vy, r, w, uy]
-    drdd_vx, drdd_vy = model.kp * dre_dv * c, model.kp * dre_dv * sn
-    drdd_r, drdd_w, drdd_uy = -model.kp, -model.kd, model.kp * dre_duy
-    cr = math.cos(r)
-    k2c = model.k_steer * cr
-    lat = (rdd - model.k_gravity * math.sin(r) - model.roll_mu) / k2c
-    dlat_r = (drdd_r - model.k_gravity * cr) / k2c + lat * math.tan(r)
-    dlat_w, dlat_vx, dlat_vy, dlat_uy = drdd_w / k2c, drdd_vx / k2c, drdd_vy / k2c, drdd_uy / k2c
-    v3 = v * v * v
-    dc_vx, dc_vy = vy * vy / v3, -vx * vy / v3
-    ds_vx, ds_vy = -vx * vy / v3, vx * vx / v3
-    nx, ny = -sn, c
-    # plain floats, one array construction each: this runs H times per 20 ms cycle
-    ax = uv * c + lat * nx + float(accel_offset[0])
-    ay = uv * sn + lat * ny + float(accel_offset[1])
-    dax = (
-        0.0,
-        0.0,
-        uv * dc_vx - lat * ds_vx + nx * dlat_vx,
-        uv * dc_vy - lat * ds_vy + nx * dlat_vy,
-        nx * dlat_r,
-        nx * dlat_w,
+    """One prediction step and its Jacobians: s (6,), u and accel_offset (2,)."""
+    ro = closed_loop_rollout(
+        np.asarray(s, dtype=float),
+        np.asarray(u, dtype=float).reshape(1, INPUT_DIM),
+        np.asarray(accel_offset, dtype=float).reshape(1, 2),
+        model,
+        dt,
     )
-    day = (
-        0.0,
-        0.0,
-        uv * ds_vx + lat * dc_vx + ny * dlat_vx,
-        uv * ds_vy + lat * dc_vy + ny * dlat_vy,
-        ny * dlat_r,
-        ny * dlat_w,
+    return StepLinearization(
+        ro.s[1], ro.a_mat[0], ro.b_mat[0], ro.accel[0], ro.da_ds[0], ro.da_du[0]
     )
-    dux, duy = (c, nx * dlat_uy), (sn, ny * dlat_uy)
-    drdd = (0.0, 0.0, drdd_vx, drdd_vy, drdd_r, drdd_w)
-    h2 = 0.5 * dt * dt
-    x, y = float(s[0]), float(s[1])
-    w_next = w + dt * rdd
-    s_next = np.array(
-        [
-            x + dt * vx + h2 * ax,
-            y + dt * vy + h2 * ay,
-            vx + dt * ax,
-            vy + dt * ay,
-            r + dt * w_next,
-            w_next,
-        ]
-    )
-    eye = (
-        (1, 0, 0, 0, 0, 0),
-        (0, 1, 0, 0, 0, 0),
-        (0, 0, 1, 0, 0, 0),
-        (0, 0, 0, 1, 0, 0),
-        (0, 0, 0, 0, 1, 0),
-        (0, 0, 0, 0, 0, 1),
-    )
-    row_w = [eye[5][j] + dt * drdd[j] for j in range(6)]
-    # roll+ = roll + dt w+, so d roll+/ds = e_roll + dt d w+/ds
-    row_r = [eye[4][j] + dt * row_w[j] for j in range(6)]
-    a_mat = np.array(
-        [
-            [eye[0][j] + dt * eye[2][j] + h2 * dax[j] for j in range(6)],
-            [eye[1][j] + dt * eye[3][j] + h2 * day[j] for j in range(6)],
-            [eye[2][j] + dt * dax[j] for j in range(6)],
-            [eye[3][j] + dt * day[j] for j in range(6)],
-            row_r,
-            row_w,
-        ]
-    )
-    bw = (0.0, dt * drdd_uy)
-    b_mat = np.array(
-        [
-            [h2 * dux[0], h2 * dux[1]],
-            [h2 * duy[0], h2 * duy[1]],
-            [dt * dux[0], dt * dux[1]],
-            [dt * duy[0], dt * duy[1]],
-            [dt * bw[0], dt * bw[1]],
-            list(bw),
-        ]
-    )
-    accel = np.array([ax, ay])
-    da_ds = np.array([dax, day])
-    da_du = np.array([dux, duy])
-    return StepLinearization(s_next, a_mat, b_mat, accel, da_ds, da_du)
+
+
+def input_sensitivities(a_mat: np.ndarray, b_mat: np.ndarray) -> np.ndarray:
+    """Gamma_k = d s_k / d U for U = [u_0; ...; u_{H-1}] (2H,): (H+1, 6, 2H), from
+        Gamma_0 = 0,  Gamma_{k+1} = A_k Gamma_k + B_k E_k   (E_k selects u_k).
+    Gamma_k is block lower triangular: its columns for u_j, j >= k, are zero (causality), so
+    only the 2k leading columns are multiplied (H small products instead of H full ones)."""
+    h = a_mat.shape[0]
+    gamma = np.zeros((h + 1, STATE_DIM, INPUT_DIM * h))
+    for k in range(h):
+        cols = INPUT_DIM * k
+        if k:
+            np.matmul(a_mat[k], gamma[k, :, :cols], out=gamma[k + 1, :, :cols])
+        gamma[k + 1, :, cols : cols + INPUT_DIM] = b_mat[k]
+    return gamma
 
 
 @dataclass(frozen=True)
@@ -252,103 +302,126 @@ def mpc_shape(horizon: int, n_obstacles: int) -> QPShape:
     )
 
 
-def hocbf_terms(
-    s: np.ndarray,
-    u: np.ndarray,
+@dataclass(frozen=True)
+class _QpTemplate:
+    """What the condensed QP of one (horizon, obstacle count) has every cycle: index arrays
+    and the constant entries of G (slack -1, plan-rate +-1). Built once, read-only."""
+
+    G: np.ndarray  # (n_obs H + 2H, 2H + n_obs H), constant entries only
+    u_rows: np.ndarray  # (2H,) rows of L holding the input penalty, one per input
+    chi: np.ndarray  # (6,) CHI_FROM_S as an index array
+
+
+@lru_cache(maxsize=32)
+def _qp_template(horizon: int, n_obstacles: int) -> _QpTemplate:
+    h, n = horizon, n_obstacles
+    n_u = INPUT_DIM * h
+    G = np.zeros((n * h + 2 * h, n_u + n * h))
+    cbf = np.arange(n * h)
+    G[cbf, n_u + cbf] = -1.0  # psi + grad dU + s >= 0  <=>  -grad dU - s <= psi - ...
+    for k in range(h):  # +-(u_yaw,k - u_yaw,k-1) <= step
+        for j, sign in enumerate((1.0, -1.0)):
+            row = n * h + 2 * k + j
+            G[row, INPUT_DIM * k + 1] = sign
+            if k > 0:
+                G[row, INPUT_DIM * (k - 1) + 1] = -sign
+    tpl = _QpTemplate(G=G, u_rows=6 * h + np.arange(n_u), chi=np.array(CHI_FROM_S))
+    for arr in (tpl.G, tpl.u_rows, tpl.chi):
+        arr.setflags(write=False)
+    return tpl
+
+
+def hocbf_rows(
+    s_bar: np.ndarray,
+    u_bar: np.ndarray,
     accel_offset: np.ndarray,
-    center: np.ndarray,
-    rho: float,
+    obstacles: tuple[MpcObstacle, ...],
     gains: HocbfGains,
-    margin: float,
-) -> tuple[float, float, np.ndarray, np.ndarray]:
-    """psi = h_dd + k1 h_d + k0 h for h = |r - c|^2 - rho^2 - margin at the PREDICTED state
+    gamma: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The obstacle HOCBF rows of the QP: h, psi (n_obs, H) along the rollout and
+    grad (n_obs, H, 2H) = d psi_ik / d U, so that psi_ik(U) ~ psi_ik + grad_ik (U - U_bar).
+
+    psi = h_dd + k1 h_d + k0 h for h = |r - c|^2 - rho^2 - margin at the PREDICTED state
     s_k, with h_dd taken for the PLANNED input (a = g_r(v, yaw) u + f_mu, eq 18c: the MPC
     certifies u_s). Using the roll loop's momentary acceleration here instead would make the
     step-0 constraint fight the counter-steer (to turn left the truck first accelerates
-    right) and flip the plan; the lag itself is in the predicted positions.
-    Returns h, psi, d psi/d s (6,), d psi/d u (2,)."""
-    lin = obstacle_hocbf(s[:4], u, accel_offset, center, rho, gains, margin)
-    dpsi_ds = np.zeros(6)
-    dpsi_ds[:4] = lin.d_p
-    return lin.h, lin.value, dpsi_ds, lin.d_u
+    right) and flip the plan; the lag itself is in the predicted positions. psi depends on
+    s_k = [x, y, x_dot, y_dot] only through Gamma_k's first four rows, and on u_k directly:
+        grad_ik = d psi/d p (s_k) Gamma_k[:4] + d psi/d u (u_k) E_k.
+    s_bar: (H+1, 6) (the last row is unused), u_bar, accel_offset: (H, 2), gamma (H+1, 6, 2H).
+    """
+    h = u_bar.shape[0]
+    n = len(obstacles)
+    centers = np.array([(ob.x, ob.y) for ob in obstacles], dtype=float).reshape(n, 2)
+    rho = np.array([ob.rho for ob in obstacles], dtype=float)
+    margin = np.array([ob.h_margin for ob in obstacles], dtype=float)
+    lin = obstacle_hocbf_batch(s_bar[:h, :4], u_bar, accel_offset, centers, rho, gains, margin)
+    # (H, n, 4) @ (H, 4, 2H): one batched product over the steps
+    grad = np.matmul(lin.d_p.transpose(1, 0, 2), gamma[:h, :4, :])  # (H, n, 2H)
+    steps = np.arange(h)
+    blocks = grad.reshape(h, n, h, INPUT_DIM)  # view: [k, i, j, :] = d psi_ik / d u_j
+    blocks[steps, :, steps, :] += lin.d_u.transpose(1, 0, 2)
+    return lin.h, lin.value, grad.transpose(1, 0, 2)
 
 
 def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
-    """Assemble the condensed QP (module docstring) and its linearisation."""
+    """Assemble the condensed QP (module docstring) and its linearisation.
+
+    Rows of L: chi at steps 1..H (6 each, weighted by W1^(1/2)), then the inputs (W2^(1/2));
+    rows of G: obstacle i, step k at i H + k, then the plan-rate pair of each step.
+    Everything is vectorised over the horizon except the nominal rollout (sequential) and
+    H small products of the Gamma recursion."""
     pr = problem
     h, dt = pr.horizon, pr.dt
     n_obs = len(pr.obstacles)
     n_u = INPUT_DIM * h
     n_var = n_u + n_obs * h
-    s_bar = np.zeros((h + 1, STATE_DIM))
-    gamma = np.zeros((h + 1, STATE_DIM, n_u))
-    s_bar[0] = pr.s0
-    lins: list[StepLinearization] = []
-    for k in range(h):
-        lin = closed_loop_step(s_bar[k], pr.u_bar[k], pr.accel_offset[k], pr.roll_model, dt)
-        lins.append(lin)
-        s_bar[k + 1] = lin.s_next
-        gamma[k + 1] = lin.a_mat @ gamma[k]
-        gamma[k + 1][:, INPUT_DIM * k : INPUT_DIM * (k + 1)] += lin.b_mat
+    tpl = _qp_template(h, n_obs)
+    rollout = closed_loop_rollout(pr.s0, pr.u_bar, pr.accel_offset, pr.roll_model, dt)
+    s_bar = rollout.s
+    gamma = input_sensitivities(rollout.a_mat, rollout.b_mat)
     u_bar_flat = pr.u_bar.reshape(-1)
 
+    # tracking: sqrt(W1) (chi_d,k - chi_bar,k - Gamma_chi,k (U - U_bar)), k = 1..H
     sw = np.sqrt(pr.w_state)
     su = np.sqrt(pr.w_input)
+    g_chi = gamma[1:, tpl.chi, :]  # (H, 6, 2H)
     L = np.zeros((6 * h + n_u, n_var))
-    l = np.zeros(6 * h + n_u)
-    idx = list(CHI_FROM_S)
-    for k in range(1, h + 1):
-        rows = slice(6 * (k - 1), 6 * k)
-        g_chi = gamma[k][idx]  # (6, 2H)
-        L[rows, :n_u] = sw[:, None] * g_chi
-        l[rows] = sw * (pr.ref[k - 1] - s_bar[k][idx] + g_chi @ u_bar_flat)
-    for k in range(h):
-        r0 = 6 * h + INPUT_DIM * k
-        L[r0, INPUT_DIM * k] = su[0]
-        L[r0 + 1, INPUT_DIM * k + 1] = su[1]
-        l[r0 : r0 + 2] = su * pr.u_nom[k]
+    l = np.empty(6 * h + n_u)
+    L[: 6 * h, :n_u] = (sw[:, None] * g_chi).reshape(6 * h, n_u)
+    l[: 6 * h] = (sw * (pr.ref - s_bar[1:, tpl.chi] + g_chi @ u_bar_flat)).reshape(-1)
+    L[tpl.u_rows, np.arange(n_u)] = np.tile(su, h)
+    l[6 * h :] = (su * pr.u_nom).reshape(-1)
 
     c = np.zeros(n_var)
     c[n_u:] = pr.slack_weight
 
-    G = np.zeros((n_obs * h + 2 * h, n_var))
-    hv = np.zeros(n_obs * h + 2 * h)
-    psi_bar = np.zeros((n_obs, h))
-    h_bar = np.zeros((n_obs, h))
-    for i, ob in enumerate(pr.obstacles):
-        center = np.array([ob.x, ob.y])
-        for k in range(h):
-            hk, psi, dpsi_ds, dpsi_du = hocbf_terms(
-                s_bar[k], pr.u_bar[k], pr.accel_offset[k], center, ob.rho, pr.gains, ob.h_margin
-            )
-            psi_bar[i, k], h_bar[i, k] = psi, hk
-            row = i * h + k
-            grad = dpsi_ds @ gamma[k]
-            grad[INPUT_DIM * k : INPUT_DIM * (k + 1)] += dpsi_du
-            # psi_bar + grad (U - U_bar) + s >= 0
-            G[row, :n_u] = -grad
-            G[row, n_u + row] = -1.0
-            hv[row] = psi - grad @ u_bar_flat
+    G = tpl.G.copy()
+    hv = np.empty(n_obs * h + 2 * h)
+    if n_obs:
+        h_bar, psi_bar, grad = hocbf_rows(
+            s_bar, pr.u_bar, pr.accel_offset, pr.obstacles, pr.gains, gamma
+        )
+        grad_rows = grad.reshape(n_obs * h, n_u)
+        G[: n_obs * h, :n_u] = -grad_rows
+        hv[: n_obs * h] = psi_bar.reshape(-1) - grad_rows @ u_bar_flat
+    else:
+        h_bar = psi_bar = np.zeros((0, h))
     step = pr.u_yaw_step_max if math.isfinite(pr.u_yaw_step_max) else 1e6
-    for k in range(h):
-        for j, sign in enumerate((1.0, -1.0)):
-            row = n_obs * h + 2 * k + j
-            G[row, INPUT_DIM * k + 1] = sign
-            if k > 0:
-                G[row, INPUT_DIM * (k - 1) + 1] = -sign
-                hv[row] = step
-            else:
-                hv[row] = step + sign * pr.u_yaw_prev
+    hv[n_obs * h :] = step
+    hv[n_obs * h] = step + pr.u_yaw_prev  # step 0: relative to last cycle's plan
+    hv[n_obs * h + 1] = step - pr.u_yaw_prev
 
+    # BEM band on the planned yaw rate at the rollout's speed, speed band on u_v
+    g = pr.roll_model.gravity
+    v = np.maximum(np.hypot(s_bar[:h, 2], s_bar[:h, 3]), 0.1)
     lb = np.zeros(n_var)
     ub = np.full(n_var, np.inf)
-    g = pr.roll_model.gravity
-    for k in range(h):
-        v = max(math.hypot(s_bar[k, 2], s_bar[k, 3]), 0.1)
-        lb[INPUT_DIM * k] = pr.u_nom[k, 0] - pr.speed_band
-        ub[INPUT_DIM * k] = pr.u_nom[k, 0] + pr.speed_band
-        lb[INPUT_DIM * k + 1] = -g * math.tan(pr.roll_band[1]) / v
-        ub[INPUT_DIM * k + 1] = -g * math.tan(pr.roll_band[0]) / v
+    lb[0:n_u:2] = pr.u_nom[:, 0] - pr.speed_band
+    ub[0:n_u:2] = pr.u_nom[:, 0] + pr.speed_band
+    lb[1:n_u:2] = -g * math.tan(pr.roll_band[1]) / v
+    ub[1:n_u:2] = -g * math.tan(pr.roll_band[0]) / v
     return QPData(L=L, l=l, c=c, G=G, h=hv, lb=lb, ub=ub), MpcLinearization(
         s_bar, gamma, psi_bar, h_bar
     )

@@ -223,6 +223,84 @@ class QPShape:
         assert self.lb_mask is not None and self.ub_mask is not None
         return self.n_ineq + sum(self.ub_mask) + sum(self.lb_mask)
 
+    @cached_property
+    def _fast_check(self) -> _FastCheck:
+        return _FastCheck.of(self)
+
+    def check(self, data: QPData) -> None:
+        """``data.validate(self)`` for the control loop: the same acceptance, at the cost of
+        a few reductions instead of ~30 array passes (~15 instead of ~80 us at H = 15).
+
+        The structure (types, shapes, bound masks, sparsity pattern) is what a fixed-shape
+        builder always gets right, so it is compared against index sets precomputed once;
+        finiteness is checked every call, because a NaN from the dynamics must stop with a
+        clear error. Anything the fast test does not accept, or cannot tell, goes through
+        ``validate``, which names the bad field (and accepts, e.g., list inputs)."""
+        if not self._fast_check.accepts(data):
+            data.validate(self)
+
+
+@dataclass(frozen=True, eq=False)
+class _FastCheck:
+    """Index sets of one shape for :meth:`QPShape.check` (built once per shape).
+
+    Attributes:
+        shapes: expected ``(L, l, c, G, h, lb, ub)`` array shapes.
+        lb_on, lb_off: indices with / without a lower bound (``ub_on``, ``ub_off`` alike).
+        L_off, G_off: ``float`` indicator (1 outside the declared pattern, else 0) or
+            ``None`` without a pattern: ``|L| . L_off == 0`` iff ``L`` is zero outside it.
+    """
+
+    shapes: tuple[tuple[int, ...], ...]
+    lb_on: np.ndarray
+    lb_off: np.ndarray
+    ub_on: np.ndarray
+    ub_off: np.ndarray
+    L_off: np.ndarray | None
+    G_off: np.ndarray | None
+
+    @staticmethod
+    def of(shape: QPShape) -> _FastCheck:
+        n = shape.n_var
+        lb_m = np.asarray(shape.lb_mask, dtype=bool)
+        ub_m = np.asarray(shape.ub_mask, dtype=bool)
+        n_ls, n_ineq = shape.n_ls, shape.n_ineq
+        return _FastCheck(
+            shapes=((n_ls, n), (n_ls,), (n,), (n_ineq, n), (n_ineq,), (n,), (n,)),
+            lb_on=np.flatnonzero(lb_m),
+            lb_off=np.flatnonzero(~lb_m),
+            ub_on=np.flatnonzero(ub_m),
+            ub_off=np.flatnonzero(~ub_m),
+            L_off=None if shape.L_pattern is None else (~shape.L_mask).astype(float),
+            G_off=None if shape.G_pattern is None else (~shape.G_mask).astype(float),
+        )
+
+    def accepts(self, data: QPData) -> bool:
+        """True only if ``data.validate(shape)`` would pass (never a false accept)."""
+        arrays = (data.L, data.l, data.c, data.G, data.h, data.lb, data.ub)
+        for arr, shp in zip(arrays, self.shapes, strict=True):
+            if type(arr) is not np.ndarray or arr.dtype != np.float64 or arr.shape != shp:
+                return False
+        # A sum is finite iff every term is (overflow of a sum of finite values, |x| ~ 1e308,
+        # only sends the data to the slow path); one reduction per array.
+        total = 0.0
+        for arr in arrays[:5]:
+            total += float(arr.sum())
+        if not math.isfinite(total):
+            return False
+        for arr, on, off, inf in (
+            (data.lb, self.lb_on, self.lb_off, -np.inf),
+            (data.ub, self.ub_on, self.ub_off, np.inf),
+        ):
+            if not math.isfinite(float((arr[on] if off.size else arr).sum())):
+                return False
+            if off.size and not np.all(arr[off] == inf):
+                return False
+        for arr, off in ((data.L, self.L_off), (data.G, self.G_off)):
+            if off is not None and float(np.vdot(np.abs(arr), off)) != 0.0:
+                return False
+        return True
+
 
 @dataclass(frozen=True, eq=False)
 class QPData:
@@ -531,7 +609,7 @@ class CvxpyQP:
 
     def solve(self, data: QPData) -> QPResult:
         """Solve one instance.  Raises ``ValueError`` only for malformed ``data``."""
-        data.validate(self.shape)
+        self.shape.check(data)
         t0 = time.perf_counter()
         self._c.value = np.asarray(data.c, dtype=float)
         if self._L is not None and self._l is not None:
@@ -727,7 +805,7 @@ class ClarabelQP:
 
     def solve(self, data: QPData) -> QPResult:
         """Solve one instance.  Raises ``ValueError`` only for malformed ``data``."""
-        data.validate(self.shape)
+        self.shape.check(data)
         t0 = time.perf_counter()
         p_nz, q, a_nz, b = self.assemble(data)
         try:

@@ -110,6 +110,49 @@ def test_validate_names_bad_field(field: str, value: np.ndarray) -> None:
         ClarabelQP(shape).solve(bad)
 
 
+def test_fast_check_accepts_exactly_what_validate_accepts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``QPShape.check`` (the solvers' per-cycle test) never accepts what ``validate`` rejects:
+    every single-entry corruption falls through to ``validate`` and its named error, and
+    good data pass without it."""
+    shape = mpc_like_shape(4, 2, structured=True)
+    rng = np.random.default_rng(5)
+    good = random_qp_data(shape, rng)
+    fields = ("L", "l", "c", "G", "h", "lb", "ub")
+    with monkeypatch.context() as m:
+        m.setattr(QPData, "validate", lambda self, shape=None: pytest.fail("slow path taken"))
+        shape.check(good)
+    outside_L = np.argwhere(~shape.L_mask)[0]
+    outside_G = np.argwhere(~shape.G_mask)[0]
+    n_u = 8
+    corruptions: list[tuple[str, tuple[int, ...], float]] = [
+        ("L", (0, 0), np.nan),
+        ("L", tuple(outside_L), 1e-300),  # tiny, but outside the declared pattern
+        ("G", tuple(outside_G), -2.0),
+        ("G", (1, 1), np.inf),
+        ("l", (3,), -np.inf),
+        ("c", (0,), np.nan),
+        ("h", (2,), np.nan),
+        ("lb", (1,), np.nan),
+        ("lb", (1,), -np.inf),  # the mask says finite
+        ("lb", (0,), np.inf),
+        ("ub", (0,), np.inf),
+        ("ub", (n_u,), 1.0),  # finite where the mask has no bound
+        ("ub", (n_u,), np.nan),
+    ]
+    for name, idx, value in corruptions:
+        kwargs = {k: np.array(getattr(good, k)) for k in fields}
+        kwargs[name][idx] = value
+        bad = QPData(**kwargs)
+        with pytest.raises(ValueError, match=rf"^{name}:"):
+            bad.validate(shape)
+        with pytest.raises(ValueError, match=rf"^{name}:"):
+            shape.check(bad)
+    # wrong dtype or container is not rejected by the fast test, only sent to validate
+    as_lists = QPData(**{k: getattr(good, k).tolist() for k in fields})
+    shape.check(as_lists)
+    ClarabelQP(shape).solve(as_lists)
+
+
 # ---------------------------------------------------------------------------------------------
 # Correctness
 # ---------------------------------------------------------------------------------------------
