@@ -112,13 +112,15 @@ def _inducing_factors(
     by those already taken, so S spreads over the data). The variance is the exact
     posterior variance of the GP given only the observations at S:
 
-        var_S(z) = s2 - k_S^T B k_S,   B = K[S, S]^-1   (m, m; K with its noise),
+        var_S(z) = s2 - |L_S^-1 k_S|^2,   L_S L_S^T = K[S, S]   (m, m; K with its noise),
 
     which is never below the full posterior variance (conditioning on more data can only
-    shrink a Gaussian's variance). Returns (S (m,), B, max_j Nystrom residual_j / s2), the
+    shrink a Gaussian's variance). The explicit triangular inverse L_S^-1 is stored (one
+    matrix-vector product per query; its conditioning is sqrt(cond K_SS), not the cond K_SS
+    of K_SS^-1). Returns (S (m,), L_S^-1, max_j Nystrom residual_j / s2), the
     residual K_f,jj - K_f[j, S] K_f[S, S]^-1 K_f[S, j] at the training points (0 at S).
     """
-    from scipy.linalg import cho_factor, cho_solve
+    from scipy.linalg import cholesky, solve_triangular
 
     K = L @ L.T
     n = K.shape[0]
@@ -134,8 +136,9 @@ def _inducing_factors(
         G[i] = g
         diag = np.maximum(diag - g * g, 0.0)
         diag[idx[: i + 1]] = 0.0
-    B = cho_solve(cho_factor(K[np.ix_(idx, idx)], lower=True), np.eye(m))
-    return idx, np.ascontiguousarray(0.5 * (B + B.T)), float(diag.max() / s2)
+    L_s = cholesky(K[np.ix_(idx, idx)], lower=True)
+    Linv = solve_triangular(L_s, np.eye(m), lower=True)
+    return idx, np.ascontiguousarray(Linv), float(diag.max() / s2)
 
 
 def _as_2d(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
@@ -161,7 +164,7 @@ class ResidualPredictor:
         *,
         variance: VarianceMode = "exact",
         lowrank_tol: float = 1e-3,
-        n_subset: int = 300,
+        n_subset: int = 250,
     ) -> None:
         if variance not in ("exact", "lowrank", "subset"):
             raise ValueError(f"variance must be 'exact', 'lowrank' or 'subset', got {variance!r}")
@@ -245,11 +248,12 @@ class ResidualPredictor:
             idx = self._ind_idx[o]
             if idx is not None:
                 km = E[o, idx, :] * self._s2[o]  # (M, n) kernel at the subset
-                Bk = self._ind_B[o] @ km  # type: ignore[operator]
-                q[o] = np.einsum("mn,mn->n", km, Bk)
+                Linv = self._ind_B[o]  # L_S^-1, lower triangular
+                v = Linv @ km  # type: ignore[operator]
+                q[o] = np.einsum("mn,mn->n", v, v)
                 if need_w:
                     w = np.zeros((self.n_train, n_q))
-                    w[idx] = Bk
+                    w[idx] = Linv.T @ v  # type: ignore[union-attr]  # = K_SS^-1 k_S
                     ws[o] = w
                 continue
             P = self._proj[o]
@@ -474,6 +478,8 @@ def variance_error(
     * ``var_err_prior_max`` / ``var_err_prior_p50``: |var_a - var_e| / prior variance
       (y_scale^2 s2), max and median,
     * ``std_rel_err_max`` / ``std_rel_err_p95``: |sigma_a / sigma_e - 1|,
+    * ``std_obs_rel_err_max`` / ``std_obs_rel_err_p95``: the same for the standard
+      deviation of a new observation (variance + noise n2), what coverage is judged on,
     * ``var_underestimate_frac``: fraction of (point, output) pairs with var_a < var_e
       (a too-small variance is the unsafe direction).
     """
@@ -482,7 +488,11 @@ def variance_error(
     prior = approx._var_scale * approx._s2  # (3,)
     rel_prior = np.abs(a - e) / prior
     std_rel = np.abs(np.sqrt(a) / np.sqrt(np.maximum(e, 1e-300)) - 1.0)
+    n2 = approx.noise_variance
+    std_obs = np.abs(np.sqrt(a + n2) / np.sqrt(e + n2) - 1.0)
     return {
+        "std_obs_rel_err_max": float(std_obs.max()),
+        "std_obs_rel_err_p95": float(np.percentile(std_obs, 95)),
         "var_err_prior_max": float(rel_prior.max()),
         "var_err_prior_p50": float(np.median(rel_prior)),
         "std_rel_err_max": float(std_rel.max()),

@@ -149,11 +149,19 @@ def ensure_default_analytic_gp(path: Path | None = None, n_points: int = DEFAULT
     return path
 
 
-def residual_for_plant(plant: str, gp_path: Path | None, variance: str = "lowrank") -> GPResidual:
-    """The GP the controller uses. ``variance="lowrank"`` (default) is the predictor's
-    truncated-eigenbasis variance: never below the exact one, with a proven bound on the
-    excess (``learning.predictor``), at about half the cost of the exact triangular solves
-    (~0.35 vs 0.75 ms a query at N = 1000); ``"exact"`` is the reference."""
+def residual_for_plant(plant: str, gp_path: Path | None, variance: str | None = None) -> GPResidual:
+    """The GP the controller uses (``gp_path`` or the plant's default, see the module
+    docstring), re-based onto the controller's nominal model of ``plant`` if needed.
+
+    ``variance`` (``learning.predictor``): ``"exact"`` is the reference; ``"lowrank"`` (the
+    analytic plant's default) a truncated eigenbasis, never below the exact variance, with a
+    proven bound on the excess, about half the cost of the exact solves (~0.35 vs 0.75 ms a
+    query at N = 1000) when the spectrum decays, as for the paper's GP; ``"subset"`` (the
+    twin's default) the exact posterior variance given 250 pivoted-Cholesky points of the
+    1000, also never below the exact one: the twin GP's spectrum does not decay (low rank
+    ~ N), and ``subset`` stays under 0.2 ms a query (docs/learning.md has the figures)."""
+    if variance is None:
+        variance = "lowrank" if plant == "analytic" else "subset"
     from threadpoolctl import threadpool_limits
 
     from learning.io import load_model

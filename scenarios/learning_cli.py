@@ -261,6 +261,8 @@ def _train(argv: list[str]) -> int:
         "holdout_file": None if args.holdout is None else Path(args.holdout).name,
         "plant": ds.info.get("plant", ""),
     }
+    if extra["data_command"]:
+        extra["reproduce"] = f"{extra['data_command']} && {extra['command']}"
     model = replace(fit.model, metadata=replace(fit.model.metadata, extra=extra))
     save_model(out, model, store_factors=args.store_factors)
     report = {

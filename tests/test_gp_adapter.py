@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -40,3 +42,107 @@ def test_adapter_roll_gradient_matches_finite_difference(adapter: GPResidual) ->
         2 * eps
     )
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-6)
+
+
+# ---------------------------------------------------------------- nominal re-basing
+def _query_arrays(q: ResidualQuery) -> dict[str, np.ndarray]:
+    return {k: np.asarray(getattr(q, k), float) for k in q.__dataclass_fields__}
+
+
+def test_gp_on_another_nominal_is_rebased_onto_the_controllers() -> None:
+    """controller nominal + adapted mean == GP's own nominal + GP mean, at any query."""
+    from control.params import TruckParams
+    from learning.residuals import nominal_accelerations
+
+    ds = synthetic_dataset(80, 5, feature_set="causal", nominal_variant="extended",
+                           noise_std=(0.01, 0.01, 0.05))  # fmt: skip
+    pred = ResidualPredictor(fit_dataset(ds, GPConfig(max_points=80, seed=5)).model)
+    ctrl = TruckParams.paper_table1()
+    ad = GPResidual(pred, controller_params=ctrl)
+    assert ad.rebase and ad.gp_variant == "extended"
+    q = ResidualQuery.single(2.0, 1.0, 0.05, 0.3, 0.1, 2.24, 0.8)
+    a = _query_arrays(q)
+    yaw = np.arctan2(a["y_dot"], a["x_dot"])
+    common = dict(speed=a["speed"], yaw=yaw, roll=a["roll"], roll_rate=a["roll_rate"],
+                  steer=a["steer"], steer_rate=a["steer_rate"], speed_rate=np.zeros(1))  # fmt: skip
+    gp_side = nominal_accelerations(ds.nominal_params, variant="extended", **common)
+    ctrl_side = nominal_accelerations(ctrl, variant="simplified", **common)
+    x = np.column_stack([a[c] for c in pred.feature_set.columns])
+    out = ad.predict(q)
+    np.testing.assert_allclose(ctrl_side + out.mean, gp_side + pred.mean(x), rtol=1e-10)
+    np.testing.assert_allclose(out.variance, pred.predict(x).variance, rtol=1e-12)
+    # the roll gradient includes the shift's
+    eps = 1e-5
+    hi = ad.predict(ResidualQuery.single(2.0, 1.0, 0.05 + eps, 0.3, 0.1, 2.24, 0.8)).mean
+    lo = ad.predict(ResidualQuery.single(2.0, 1.0, 0.05 - eps, 0.3, 0.1, 2.24, 0.8)).mean
+    np.testing.assert_allclose(out.dmean_droll, (hi - lo) / (2 * eps), rtol=1e-4, atol=1e-6)
+
+
+def test_gp_on_the_controllers_own_nominal_is_used_as_is(adapter: GPResidual) -> None:
+    same = GPResidual(adapter.predictor, controller_params=adapter.gp_params)
+    assert not same.rebase
+
+
+# ------------------------------------------------------------ the shipped twin GP
+def test_shipped_twin_gp_loads_and_behaves() -> None:
+    from learning.io import SCHEMA_VERSION, load_model, read_metadata
+    from scenarios.gp_adapter import default_gp_path, residual_for_plant
+
+    path = default_gp_path("twin")
+    assert path.is_file() and path.stat().st_size < 2_000_000
+    meta = read_metadata(path)
+    assert meta["schema_version"] == SCHEMA_VERSION and meta["factors"] == "recomputed"
+    model = load_model(path)
+    assert model.feature_set == "causal" and model.nominal_variant == "simplified"
+    assert model.metadata.extra["reproduce"].startswith("skistunt collect --plant twin")
+    assert 500 <= model.n_train <= 1500
+
+    gp = residual_for_plant("twin", None)
+    assert not gp.rebase  # trained against the twin controller's own nominal model
+    X_train = model.x_train * model.x_scale + model.x_mean
+    rng = np.random.default_rng(0)
+    near = X_train[rng.integers(0, model.n_train, 50)]
+    far = near + 4.0 * model.x_scale  # far outside the excitation, in every feature
+    cols = gp.predictor.feature_set.columns
+
+    def query(X: np.ndarray) -> ResidualQuery:
+        return ResidualQuery(**{c: X[:, i] for i, c in enumerate(cols)})
+
+    pn, pf = gp.predict(query(near)), gp.predict(query(far))
+    for p in (pn, pf):
+        assert np.all(np.isfinite(p.mean)) and np.all(np.isfinite(p.variance))
+        assert np.all(p.variance >= 0)
+    prior = model.signal_variance_physical()
+    # variance shrinks at the data and returns to the prior far from it
+    assert np.all(np.median(pn.variance, axis=0) < 0.2 * prior)
+    assert np.all(pf.variance > 0.9 * prior) and np.all(pf.variance <= prior * (1 + 1e-9))
+    # the controller's subset variance never undercuts the exact one
+    exact = ResidualPredictor(model, variance="exact").predict(near).variance
+    assert np.all(pn.variance >= exact * (1 - 1e-9) - 1e-12)
+
+
+@pytest.mark.slow
+def test_documented_command_regenerates_the_twin_gp(tmp_path: Path) -> None:
+    """The command in the shipped file's metadata (and README) works, at a small N."""
+    import shlex
+
+    from learning.io import load_model
+    from scenarios.cli import main
+    from scenarios.gp_adapter import default_gp_path
+
+    shipped = load_model(default_gp_path("twin"))
+    small = {"--samples": "120", "--max-samples": "80"}
+    for part in shipped.metadata.extra["reproduce"].split("&&"):
+        argv = shlex.split(part)[1:]
+        for i, a in enumerate(argv[:-1]):
+            if a in small:
+                argv[i + 1] = small[a]
+            if a == "--out":
+                argv[i + 1] = str(tmp_path / Path(argv[i + 1]).name)
+        argv = [str(tmp_path / a) if a.endswith(".npz") and "/" not in a else a for a in argv]
+        assert main(argv) == 0, argv
+    regenerated = load_model(tmp_path / default_gp_path("twin").name)
+    assert regenerated.feature_set == shipped.feature_set
+    assert regenerated.nominal_variant == shipped.nominal_variant
+    assert regenerated.metadata.nominal_params == shipped.metadata.nominal_params
+    assert regenerated.n_train == 80
