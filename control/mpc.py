@@ -370,8 +370,8 @@ def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
 
     Rows of L: chi at steps 1..H (6 each, weighted by W1^(1/2)), then the inputs (W2^(1/2));
     rows of G: obstacle i, step k at i H + k, then the plan-rate pair of each step.
-    Everything is vectorised over the horizon except the nominal rollout (sequential) and
-    H small products of the Gamma recursion."""
+    Vectorised over the horizon, except the rollout (sequential: on floats, with its
+    Jacobian entries) and the H small products of the Gamma recursion."""
     pr = problem
     h, dt = pr.horizon, pr.dt
     n_obs = len(pr.obstacles)

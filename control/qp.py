@@ -450,6 +450,13 @@ class QPSettings:
     ``time_limit_s`` is a hard wall-clock cap per solve [s]; ``inf`` means none.
     ``direct_solve_method="qdldl"``: for these small dense KKT systems it measured faster than
     ``"faer"`` (which ``"auto"`` picks), e.g. 120 vs 300+ ms at n=120, m=540.
+    ``iterative_refinement=False``: Clarabel refines every KKT solve (two per iteration) by
+    default; on the MPC's QPs (H = 1-15, 0-3 obstacles, ~3700 cycles of scenarios A-D) that
+    cost 20-30 % of the solve and changed neither the iteration counts (mean 7-14.5, the
+    same +-0.1) nor the accuracy (every instance solved; no farther from a 1e-10 solution
+    than with refinement; paper-a H = 15: plans within 2e-5 of the refined ones).
+    Termination is tested on the true residuals either way, so the tolerances still hold;
+    set it to ``True`` for ill-conditioned problems.
     """
 
     tol_gap_abs: float = 1e-8
@@ -460,6 +467,7 @@ class QPSettings:
     max_iter: int = 100
     time_limit_s: float = math.inf
     direct_solve_method: str = "qdldl"
+    iterative_refinement: bool = False
     extra: dict[str, object] = field(default_factory=dict)
 
     def clarabel_options(self) -> dict[str, object]:
@@ -479,6 +487,7 @@ class QPSettings:
             "max_iter": int(self.max_iter),
             "time_limit": float(self.time_limit_s),
             "direct_solve_method": self.direct_solve_method,
+            "iterative_refinement_enable": bool(self.iterative_refinement),
         }
         opts.update(self.extra)
         return opts

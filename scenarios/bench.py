@@ -6,7 +6,9 @@ controller drives scenario A on the analytic plant (restarted whenever it finish
 the default GP, and the wall time of ``SkiStuntController.step`` (GP mean and variance,
 MPC, BEM, roll law, filter) is recorded for ``cycles`` cycles after a warm-up. BLAS is
 pinned to one thread (DESIGN 2c: two threads on a contended 2-core machine cost 20x).
-Reported as median and p95 in ms, and the ratio of the paths, all from one run.
+Reported as median, p95 and min in ms (the machine is shared: the min shows the cost
+without preemption), the median solve time (QP check, assembly, update and Clarabel), the
+mean interior-point iteration count, and the ratio of the paths, all from one run.
 ``twin_rtf``: simulated seconds per wall second (and per CPU second) of the MuJoCo twin
 with a 20 ms control loop on one core.
 
@@ -50,6 +52,7 @@ def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -
     ref = controller_reference(spec)
     times: list[float] = []
     solve: list[float] = []
+    iters: list[int] = []
     while len(times) < cycles + warmup:
         plant = make_plant(spec, "analytic")
         state = plant.reset(start_pose(spec))
@@ -58,6 +61,7 @@ def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -
             cmd, diag = ctl.step(state, ref)
             times.append(diag.cycle_ms)
             solve.append(diag.solve_ms)
+            iters.append(diag.solver_iterations)
             plant.apply(cmd)
             state = plant.advance(cfg.dt)
             if math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) < spec.goal.tolerance_m:
@@ -66,10 +70,13 @@ def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -
                 break
     t = np.array(times[warmup:])
     s = np.array(solve[warmup:])
+    it = np.array(iters[warmup:])
     return {
         "median": float(np.median(t)),
         "p95": float(np.percentile(t, 95)),
+        "min": float(np.min(t)),
         "solve_median": float(np.median(s)),
+        "iterations_mean": float(np.mean(it)),
         "cycles": int(t.size),
     }
 
