@@ -66,8 +66,12 @@ class ControllerConfig:
     # A goal that needs more than this fraction of the roll-limited curvature is driven away
     # from (straight) until it can be reached with margin: the roll loop lags the plan.
     goal_kappa_fraction: float = 1.0
-    lookahead_s: float = 2.0
-    catch_up_factor: float = 1.4  # line tracking: speed up to this x the line's speed when behind  # [s] look-ahead along a line reference
+    lookahead_s: float = 2.0  # [s] look-ahead along a line reference
+    catch_up_factor: float = 1.4  # line tracking: speed up to this x the line's speed when behind
+    # [m/s^2] slew limit of the speed command: braking a truck on two wheels pitches and
+    # rolls it through the tyre forces, which the roll model leaves out (a 4 m/s^2 brake at
+    # the handover of a sharp turn took the twin's roll rate from 33 to 70 deg/s).
+    speed_cmd_rate_max: float = 1.5
     goal_tolerance: float = 0.5  # [m]
     plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop

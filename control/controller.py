@@ -39,6 +39,7 @@ from control.config import ControllerConfig
 from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
 from control.nominal import balance_roll_closed_form, roll_drift, roll_gain
 from control.params import TruckParams
+from control.pursuit import goal_is_inside_turn, shorter_turn_side
 from control.qp import SOLUTION_STATUSES, make_qp_solver
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_law import SteerCommand, roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
@@ -46,13 +47,21 @@ from twin.interface import Command, Obstacle, TruckState
 
 Phase = Literal["four-wheel", "initiate", "balance"]
 
+# [m] ties between the left and right goal approach go left (the larger roll margin).
+GOAL_SIDE_LEFT_BIAS_M = 0.5
+# [m] the other side's approach must be this much shorter before the choice flips: near a
+# tie the two costs cross back and forth as the truck moves, and a plan that alternates
+# between a left loop and "straight, then right" never gets anywhere.
+GOAL_SIDE_HYSTERESIS_M = 2.0
+
 
 @dataclass(frozen=True)
 class Reference:
-    """Goal point, or a straight line r_d(t) = r0 + v_d t. ``speed`` [m/s] is the cruise
-    speed (for a line: |v_d|)."""
+    """Goal point, a straight line r_d(t) = r0 + v_d t, or "free" (no planar target: drive
+    straight, balanced; obstacles still count). ``speed`` [m/s] is the cruise speed (for a
+    line: |v_d|)."""
 
-    kind: Literal["goal", "line"]
+    kind: Literal["goal", "line", "free"]
     speed: float
     goal: tuple[float, float] = (0.0, 0.0)
     origin: tuple[float, float] = (0.0, 0.0)
@@ -61,6 +70,8 @@ class Reference:
     def point(self, t: float) -> np.ndarray:
         if self.kind == "goal":
             return np.array(self.goal)
+        if self.kind == "free":
+            return np.array((math.nan, math.nan))
         return np.array(self.origin) + t * np.array(self.velocity)
 
 
@@ -72,6 +83,13 @@ class InitiationPlan:
     handover_roll: float = math.radians(-25.0)  # [rad]
     speed_up_s: float = 1.5  # [s] before start_s the truck speeds up to the lift speed
     lift_speed_margin: float = 1.2  # times the speed at which the turn just lifts
+    # Closed loop on the lift: the model's lift speed is a guess (tyre slip, Ackermann and
+    # the CoM's own path raise it on the twin, DESIGN 2b), so while the turn has not lifted
+    # the wheels by ``lift_detect_roll`` the speed command rises at ``lift_speed_ramp``
+    # [m/s^2], up to ``max_lift_speed`` [m/s]; once they lift it holds.
+    lift_speed_ramp: float = 1.0
+    max_lift_speed: float = 5.5
+    lift_detect_roll: float = math.radians(3.0)  # [rad] above -phi_G
 
 
 @dataclass(frozen=True)
@@ -150,6 +168,11 @@ class SkiStuntController:
         self._roll_e_prev = 0.0
         self._bem_offset = 0.0
         self._phase: Phase = "balance"
+        self._speed_cmd_prev: float | None = None  # [m/s] for the slew limit
+        self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
+        self._last_goal_side = 0.0
+        self._initiate_t0: float | None = None  # [s] when the sharp turn began
+        self._lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
         if state is not None and state.roll <= -self.p.phi_g + math.radians(2.0):
             self._phase = "four-wheel"
 
@@ -169,6 +192,7 @@ class SkiStuntController:
             and state.t >= self.initiation.start_s - 1e-9
         ):
             self._phase = "initiate"
+            self._initiate_t0 = state.t
 
     def _nominal_yaw_rate(
         self,
@@ -184,15 +208,18 @@ class SkiStuntController:
 
         kappa_left, kappa_right (> 0): the tightest curvature each way that the roll band
         allows (it is asymmetric next to a training wheel).
-        Goal (a Dubins-like turn-then-straight): let R = 1 / (f kappa_max) be the tightest
-        turn the roll band allows, with margin f = ``goal_kappa_fraction`` for the roll loop's
-        lag. If the goal lies inside the circle of radius R on its side, no turn reaches it:
-        drive straight (it leaves the circle). Else, if it is ahead and the arc through it,
-        kappa_goal = 2 sin(alpha) / L (alpha: bearing error, L: distance), is within the
-        limit, pursue it (times ``heading_gain``); otherwise turn at the limit toward it.
+        Goal (Dubins-like turn-then-straight): the tightest turns are R = 1 / (f kappa) per
+        side, with margin f = ``goal_kappa_fraction`` for the roll loop's lag. If the goal is
+        ahead and the arc through it, kappa_goal = 2 sin(alpha) / L (alpha: bearing error,
+        L: distance), is within its side's limit, pursue it (times ``heading_gain``).
+        Otherwise take the side whose "turn at the limit, then straight" path is shorter
+        (``control.pursuit``; with an asymmetric band the far side's loop often is), and
+        drive straight while the goal lies inside that side's circle.
         Line: pure pursuit of the point ``lookahead_s`` x v ahead of the truck's projection
         on the line (the time-parametrised reference point may be far ahead or behind),
         turning at the limit while that point is behind."""
+        if ref.kind == "free":
+            return 0.0
         # plain floats: this runs H times per 20 ms cycle
         px, py = float(pos[0]), float(pos[1])
         if ref.kind == "goal":
@@ -212,23 +239,39 @@ class SkiStuntController:
         # Target straight behind: turn LEFT, deliberately (the side with the larger roll
         # margin for a truck on its right wheels), not by the sign of a round-off.
         side = 1.0 if (alpha >= 0 or abs(abs(alpha) - math.pi) < 1e-3) else -1.0
-        kappa_max = kappa_left if side > 0 else kappa_right
         if ref.kind == "goal":
-            kappa_max = self.cfg.goal_kappa_fraction * kappa_max
-            radius = 1.0 / max(kappa_max, 1e-6)
-            cx = px - side * radius * math.sin(yaw)
-            cy = py + side * radius * math.cos(yaw)
-            if math.hypot(tx - cx, ty - cy) < radius:
-                kappa = 0.0
-            elif ahead and abs(kappa_goal) <= kappa_max:
+            frac = self.cfg.goal_kappa_fraction
+            k_left, k_right = max(frac * kappa_left, 1e-6), max(frac * kappa_right, 1e-6)
+            if ahead and abs(kappa_goal) <= (k_left if side > 0 else k_right):
                 kappa = self.cfg.heading_gain * kappa_goal
+                self._last_goal_side = side
             else:
-                kappa = side * kappa_max
+                # The asymmetric band makes the far side's loop often the shorter path.
+                side = self._approach_side(px, py, yaw, tx, ty, k_left, k_right)
+                self._last_goal_side = side
+                k_side = k_left if side > 0 else k_right
+                if goal_is_inside_turn(px, py, yaw, tx, ty, 1.0 / k_side, side):
+                    kappa = 0.0  # drive straight until the goal leaves the circle
+                else:
+                    kappa = side * k_side
         elif ahead:
             kappa = self.cfg.heading_gain * kappa_goal
         else:
-            kappa = side * kappa_max
+            # Line point behind: turn back on the side with the shorter way round (with an
+            # asymmetric band a tight left U-turn beats a wide right one).
+            side = self._approach_side(px, py, yaw, tx, ty, kappa_left, kappa_right)
+            kappa = side * max(kappa_left if side > 0 else kappa_right, 1e-6)
+        self._last_goal_side = side if ref.kind == "line" else self._last_goal_side
         return speed * min(max(kappa, -kappa_right), kappa_left)
+
+    def _approach_side(
+        self, px: float, py: float, yaw: float, tx: float, ty: float, k_left: float, k_right: float
+    ) -> float:
+        """+1/-1: the side of the shorter "turn at curvature k_side [1/m], then straight" path
+        to (tx, ty), with hysteresis on last cycle's choice (``control.pursuit``)."""
+        k_left, k_right = max(k_left, 1e-6), max(k_right, 1e-6)
+        bias = GOAL_SIDE_LEFT_BIAS_M + GOAL_SIDE_HYSTERESIS_M * self._goal_side
+        return shorter_turn_side(px, py, yaw, tx, ty, 1.0 / k_left, 1.0 / k_right, bias)
 
     def _nominal_plan(
         self,
@@ -253,15 +296,22 @@ class SkiStuntController:
         # (np.clip and 2-vectors cost ~10 us a step); the arithmetic is the same, op for op
         px, py = float(state.x), float(state.y)
         yaw, v = state.yaw, max(state.speed, cfg.min_speed)
+        # Curvature limits of the roll band. Not reduced by the learned drift that the command
+        # cancels (which does use up part of the band on one side): that drift depends on the
+        # heading (the paper's f_u acts in world axes) and changes sign over a loop, and limits
+        # that include it flip the choice of side in control.pursuit every half turn.
         kappa_left, kappa_right = max(u_yaw_hi, 0.0) / v, max(-u_yaw_lo, 0.0) / v
         gravity = self.p.gravity
         u_rows: list[tuple[float, float]] = []
         chi_rows: list[tuple[float, float, float, float, float, float]] = []
+        side_now = self._goal_side
         for k in range(h):
             u_v = cfg.speed_gain * (speed_cmd - v)
             u_pursuit = self._nominal_yaw_rate(
                 np.array((px, py)), yaw, v, state.t + k * dt, ref, kappa_left, kappa_right
             )
+            if k == 0:
+                side_now = self._last_goal_side
             u_cmd = min(max(u_pursuit - lateral_accel / v, u_yaw_lo), u_yaw_hi)
             u_rows.append((u_v, u_cmd))
             u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
@@ -272,6 +322,7 @@ class SkiStuntController:
             v += dt * u_v
             roll_d = math.atan(-v * u_cmd / gravity)
             chi_rows.append((px, py, roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0))
+        self._goal_side = side_now  # the choice at the current state, for the hysteresis
         u_nom = np.array(u_rows, dtype=float).reshape(h, 2)
         return u_nom, np.array(chi_rows, dtype=float).reshape(h, 6)
 
@@ -287,7 +338,7 @@ class SkiStuntController:
         """Cruise speed; on a line the speed also closes the along-track error. Before and
         during a sharp-turn initiation the truck first speeds up to ``lift_speed`` (below it
         no steering lifts the truck, DESIGN 2b)."""
-        if ref.kind == "goal":
+        if ref.kind != "line":
             v = ref.speed
         else:
             vel = np.array(ref.velocity)
@@ -305,6 +356,18 @@ class SkiStuntController:
             and state.t >= ini.start_s - ini.speed_up_s
         ):
             v = max(v, self.lift_speed())
+            if self._phase == "initiate" and self._initiate_t0 is not None:
+                if self._lift_speed_held is not None:
+                    v = max(v, self._lift_speed_held)
+                else:
+                    ramped = v + ini.lift_speed_ramp * (state.t - self._initiate_t0)
+                    v = min(max(v, ramped), max(ini.max_lift_speed, v))
+                    if state.roll >= -self.p.phi_g + ini.lift_detect_roll:
+                        self._lift_speed_held = v
+        prev = self._speed_cmd_prev if self._speed_cmd_prev is not None else state.speed
+        step = self.cfg.speed_cmd_rate_max * self.cfg.dt
+        v = min(max(v, prev - step), prev + step)
+        self._speed_cmd_prev = v
         return v
 
     def _tie_break(self, state: TruckState, u_nom: np.ndarray) -> bool:

@@ -129,8 +129,9 @@ def summarize(
     """Every ``summary.json`` key (units in the key names; angles in degrees):
 
     scenario, plant, seed, horizon, speed_mps: what ran.
-    success: (reached_goal or tracked_reference) and not collided, rolled_over,
-        interrupted, and no error.
+    success: the target met (reached_goal, tracked_reference, or nothing to meet for a
+        "free" reference), at least success.min_two_wheel_s on two wheels (two_wheel_ok),
+        not collided, not rolled_over, not interrupted, and no error.
     reached_goal: C2 came within goal.tolerance_m of the goal at some row (None for line
         references). tracked_reference: final |r - r_d| <= reference.tolerance_m (None
         for goals). final_distance_to_goal_m, tracking_rms_m, final_tracking_error_m.
@@ -139,7 +140,8 @@ def summarize(
     min_clearance_m: min distance from C2 to any obstacle edge (R, not R + R_eps).
     min_h: min of the controller's h_obs_min column [m^2] (geometric if absent);
         min_h_geometric: min of |r - c|^2 - (R + R_eps)^2 [m^2]; min_h_roll, min_h_roll_rate.
-    max_abs_roll_deg, max_roll_deg (signed, toward rollover), max_abs_curvature [1/m]
+    max_abs_roll_deg, max_roll_deg (signed, toward rollover): over the two-wheel rows in
+        the balance phase (after an initiation's handover). max_abs_curvature [1/m]
         (|yaw_rate / speed|, speed >= 0.1 m/s): over the two-wheel phase.
         roll_max_exceeded: max_roll_deg > roll_max_deg + 0.5.
     max_roll_rate_deg_s: max |roll_rate| over the whole run; max_abs_steer_deg.
@@ -179,7 +181,10 @@ def summarize(
         final_goal = float(dist[-1])
     elif spec.goal is not None:
         reached_goal = False
-    if n and spec.reference is not None:
+    free = spec.reference is not None and spec.reference.kind == "free"
+    if free:
+        pass  # no planar target: tracked_reference stays None
+    elif n and spec.reference is not None:
         rx, ry = reference_xy(spec, trajectory)
         err = np.hypot(x - rx, y - ry)
         tracking_rms = float(np.sqrt(np.nanmean(err**2)))
@@ -188,8 +193,11 @@ def summarize(
     elif spec.reference is not None:
         tracked = False
 
+    two_wheel_s = float(dur[two].sum()) if n else 0.0
+    two_wheel_ok = two_wheel_s >= spec.success.min_two_wheel_s - 1e-9
     success = (
-        bool(reached_goal or tracked)
+        bool(reached_goal or tracked or (free and n > 0))
+        and two_wheel_ok
         and not collided
         and not rolled_over
         and not interrupted
@@ -203,11 +211,14 @@ def summarize(
     if min_h is None and h_geo is not None:
         min_h = _fmin(h_geo)
 
-    # Roll and curvature over the two-wheel phase.
+    # Roll and curvature over the two-wheel phase, after the balance law took over: during
+    # an initiation the truck is on two wheels while its roll still rises from -phi_G.
     roll = _col(trajectory, "roll")
     max_abs_roll = max_roll = None
-    if roll is not None and two.any():
-        r2 = np.degrees(roll.astype(float)[two])
+    balanced = _bool_col(trajectory, "phase_balance", n)
+    up = two & balanced if balanced is not None else two
+    if roll is not None and up.any():
+        r2 = np.degrees(roll.astype(float)[up])
         max_abs_roll = _fmax(np.abs(r2))
         max_roll = _fmax(r2)
     yaw_rate, speed = _col(trajectory, "yaw_rate"), _col(trajectory, "speed")
@@ -259,7 +270,9 @@ def summarize(
         "max_abs_steer_deg": (
             _fmax(np.degrees(np.abs(steer.astype(float)))) if steer is not None else None
         ),
-        "two_wheel_s": float(dur[two].sum()) if n else 0.0,
+        "two_wheel_s": two_wheel_s,
+        "min_two_wheel_s": spec.success.min_two_wheel_s,
+        "two_wheel_ok": bool(two_wheel_ok),
         "training_wheel_s": float(dur[tw].sum()) if tw is not None and n else 0.0,
         "first_two_wheel_s": first_two,
         "sim_s": float(t[-1] - t[0] + dur[-1]) if n else 0.0,

@@ -101,7 +101,7 @@ def draw_scene(ax: Axes, spec: ScenarioSpec) -> None:
         g = spec.goal
         ax.plot(g.x, g.y, "*", color="tab:red", ms=12, zorder=5, label="goal")
         ax.add_patch(Circle((g.x, g.y), g.tolerance_m, fill=False, ec="tab:red", ls=":", zorder=4))
-    if spec.reference is not None:
+    if spec.reference is not None and spec.reference.kind == "line":
         r = spec.reference
         tt = np.array([0.0, spec.duration_s])
         ax.plot(r.x0 + r.vx * tt, r.y0 + r.vy * tt, "--", color="0.5", lw=1, label="reference")
@@ -140,7 +140,11 @@ def plot_roll(path: Path, spec: ScenarioSpec, traj: Trajectory) -> Path:
     ax = fig.add_subplot()
     t = _time(traj)
     if "roll" in traj:
-        ax.plot(t, _deg(traj["roll"]), color="tab:blue", label="roll")
+        ax.plot(t, _deg(traj["roll"]), color="tab:blue", label="roll (true)")
+    obs = traj.get("roll_observed")
+    if obs is not None and "roll" in traj and np.max(np.abs(obs - traj["roll"])) > 1e-3:
+        # sensor noise or a calibration error: the controller tracks the target in this frame
+        ax.plot(t, _deg(obs), color="tab:cyan", lw=0.8, label="roll (observed)")
     if "roll_target" in traj:
         ax.plot(t, _deg(traj["roll_target"]), "--", color="tab:orange", label="BEM target")
     ax.axhline(spec.safety.roll_max_deg, color="tab:red", lw=1, label="roll_max")
@@ -262,7 +266,7 @@ def plot_run(out_dir: str | Path, spec: ScenarioSpec, trajectory: Trajectory) ->
     ]
     if "roll" in trajectory and "roll_rate" in trajectory:
         paths.append(plot_phase(out / "phase.png", spec, trajectory))
-    if spec.reference is not None:
+    if spec.reference is not None and spec.reference.kind == "line":
         paths.append(plot_tracking(out / "tracking.png", spec, trajectory))
     return paths
 

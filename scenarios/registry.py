@@ -21,6 +21,12 @@ BUILTIN: dict[str, Path] = {
     "offset-pair": BUILTIN_DIR / "offset-pair.toml",
     "head-on-fast": BUILTIN_DIR / "head-on-fast.toml",
     "turn-back": BUILTIN_DIR / "turn-back.toml",
+    # The MuJoCo twin (issue 5): initiations, balance, obstacles, the paper's experiment.
+    "twin-sharp-turn": BUILTIN_DIR / "twin-sharp-turn.toml",
+    "twin-ramp": BUILTIN_DIR / "twin-ramp.toml",
+    "twin-obstacle": BUILTIN_DIR / "twin-obstacle.toml",
+    "twin-slalom": BUILTIN_DIR / "twin-slalom.toml",
+    "twin-circle": BUILTIN_DIR / "twin-circle.toml",
 }
 
 

@@ -68,7 +68,11 @@ def make_plant(spec: ScenarioSpec, plant_name: str) -> Plant:
     from twin.mujoco_twin import TruckTwin, TwinConfig
 
     tw = spec.twin
-    kwargs: dict[str, Any] = {"randomize": tw.randomize, "mass_scale": tw.mass_scale}
+    kwargs: dict[str, Any] = {
+        "randomize": tw.randomize,
+        "mass_scale": tw.mass_scale,
+        "phi_g_error": math.radians(tw.phi_g_error_deg),
+    }
     for key in ("friction", "servo_delay_s", "sensor_noise"):
         if getattr(tw, key) is not None:
             kwargs[key] = getattr(tw, key)
@@ -91,8 +95,16 @@ def load_residual(plant_name: str, options: RunOptions) -> ResidualModel | None:
 
 
 def _row(
-    state: TruckState, cmd: Command, diag: Diagnostics, flags: Any, ref_xy: np.ndarray
+    state: TruckState,
+    observed: TruckState,
+    cmd: Command,
+    diag: Diagnostics,
+    flags: Any,
+    ref_xy: np.ndarray,
 ) -> dict[str, float]:
+    """One telemetry row. The state columns are the plant's TRUE state (what safety and
+    success are judged on); ``*_observed`` is what the controller saw (sensor noise, delay,
+    calibration error), the frame of ``roll_target``."""
     h_obs = diag.h_obs
     row: dict[str, float] = {
         "t": state.t,
@@ -104,6 +116,8 @@ def _row(
         "speed": state.speed,
         "steer": state.steer,
         "yaw_rate": state.yaw_rate,
+        "roll_observed": observed.roll,
+        "roll_rate_observed": observed.roll_rate,
         "cmd_speed": cmd.speed,
         "cmd_steer": cmd.steer,
         "roll_target": diag.roll_target,
@@ -186,7 +200,7 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
                 events.append({"t": ev.t, "kind": ev.kind, "detail": ev.detail})
             if diag.slack > 1e-6 and (not rows or rows[-1]["slack_sum"] <= 1e-6):
                 events.append({"t": state.t, "kind": "slack-used", "detail": f"{diag.slack:.3g}"})
-            rows.append(_row(state, cmd, diag, flags, ref.point(state.t)))
+            rows.append(_row(plant.true_state(), state, cmd, diag, flags, ref.point(state.t)))
             if recorder is not None:
                 recorder.add_poses(state.t)
             if options.progress and state.t >= next_report:

@@ -18,8 +18,10 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                  speed_mps          float  initial speed [m/s], >= 0       (vehicle.speed_mps)
     [goal]       x*, y*             float  goal point [m]
                  tolerance_m        float  reached when |r - goal| <= this [m], > 0    (0.5)
-    [reference]  kind               str    "line": r_d(t) = (x0 + vx t, y0 + vy t)   ("line")
-                 vx*, vy*           float  [m/s]
+    [reference]  kind               str    "line": r_d(t) = (x0 + vx t, y0 + vy t);  ("line")
+                                           "free": no planar target, the truck drives
+                                           straight on two wheels (obstacles still count)
+                 vx*, vy*           float  [m/s] (line only)
                  x0, y0             float  [m]                                          (0, 0)
                  tolerance_m        float  tracked when the final |r - r_d| <= this [m] (1.0)
     [[obstacles]] x*, y*            float  centre [m]
@@ -45,6 +47,8 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                  ramp_width_m       float  > 0                                          (0.3)
                  ramp_height_m      float  > 0                                         (0.15)
                  ramp_lateral_offset_m float ramp centre left of C2's path [m]          (0.5)
+    [success]    min_two_wheel_s    float  success also needs this long on two wheels [s],
+                                           >= 0                                          (0)
     [analytic]   training_wheel     bool   the analytic plant's outrigger at +5 deg   (true)
                  unmodeled          bool   add the paper's f_u terms                   (true)
     [twin]       randomize          bool   domain randomisation per seed             (false)
@@ -53,6 +57,8 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                  servo_delay_s      float  steering servo delay [s], >= 0   (model default)
                  sensor_noise       float  multiplier of the twin's sensor noise, >= 0
                                                                              (twin default)
+                 phi_g_error_deg    float  balance-angle calibration error of the roll
+                                           the controller sees [deg], |.| <= 10          (0)
 
 Exactly one of ``[goal]`` and ``[reference]``. Every error is a :class:`ScenarioError` with
 one line naming the key, e.g. ``scenario.toml: obstacles[0].radius must be > 0, got -1.0``.
@@ -79,7 +85,7 @@ InitiationKind = Literal["none", "sharp-turn", "ramp"]
 PLANTS: tuple[str, ...] = ("analytic", "twin")
 START_MODES: tuple[str, ...] = ("two-wheel", "four-wheel")
 INITIATION_KINDS: tuple[str, ...] = ("none", "sharp-turn", "ramp")
-REFERENCE_KINDS: tuple[str, ...] = ("line",)
+REFERENCE_KINDS: tuple[str, ...] = ("line", "free")
 
 # ControllerConfig fields held in radians: in a scenario file they carry a unit suffix.
 # (A test checks that every field commented "[rad...]" in control/config.py is listed.)
@@ -151,11 +157,12 @@ class GoalSpec:
 @dataclass(frozen=True)
 class ReferenceSpec:
     """Line reference r_d(t) = (x0 + vx t, y0 + vy t) [m]; the run "tracked" it when the
-    final distance |r - r_d| is <= ``tolerance_m`` [m]."""
+    final distance |r - r_d| is <= ``tolerance_m`` [m]. ``kind = "free"``: no planar target
+    (vx = vy = 0): the truck drives straight, and success is staying up (see SuccessSpec)."""
 
     vx: float
     vy: float
-    kind: Literal["line"] = "line"
+    kind: Literal["line", "free"] = "line"
     x0: float = 0.0
     y0: float = 0.0
     tolerance_m: float = 1.0
@@ -216,6 +223,14 @@ class TwinSpec:
     mass_scale: float = 1.0
     servo_delay_s: float | None = None
     sensor_noise: float | None = None
+    phi_g_error_deg: float = 0.0
+
+
+@dataclass(frozen=True)
+class SuccessSpec:
+    """Extra success criteria: ``min_two_wheel_s`` [s] on two wheels (issue 5: >= 5 s)."""
+
+    min_two_wheel_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -247,6 +262,7 @@ class ScenarioSpec:
     safety: SafetySpec = field(default_factory=SafetySpec)
     initiation: InitiationSpec = field(default_factory=InitiationSpec)
     twin: TwinSpec = field(default_factory=TwinSpec)
+    success: SuccessSpec = field(default_factory=SuccessSpec)
     analytic: AnalyticSpec = field(default_factory=AnalyticSpec)
     source: str = field(default="", compare=False)
 
@@ -443,16 +459,18 @@ def parse_scenario(
     reference = None
     if "reference" in data:
         rt = _Table(top.raw("reference"), "reference", ctx)
+        kind = rt.str("kind", "line", choices=REFERENCE_KINDS)
+        line = kind == "line"
         reference = ReferenceSpec(
-            kind=rt.str("kind", "line", choices=REFERENCE_KINDS),
-            vx=rt.float("vx"),
-            vy=rt.float("vy"),
-            x0=rt.float("x0", 0.0),
-            y0=rt.float("y0", 0.0),
-            tolerance_m=rt.float("tolerance_m", 1.0, gt=0.0),
+            kind=kind,
+            vx=rt.float("vx") if line else 0.0,
+            vy=rt.float("vy") if line else 0.0,
+            x0=rt.float("x0", 0.0) if line else 0.0,
+            y0=rt.float("y0", 0.0) if line else 0.0,
+            tolerance_m=rt.float("tolerance_m", 1.0, gt=0.0) if line else 1.0,
         )
         rt.done()
-        if reference.vx == 0.0 and reference.vy == 0.0:
+        if line and reference.vx == 0.0 and reference.vy == 0.0:
             ctx.fail("reference.vx", "and reference.vy must not both be 0")
     if (goal is None) == (reference is None):
         got = "both" if goal is not None else "neither"
@@ -519,8 +537,12 @@ def parse_scenario(
         mass_scale=tt.float("mass_scale", 1.0, gt=0.0),
         servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
         sensor_noise=tt.float("sensor_noise", None, ge=0.0),
+        phi_g_error_deg=tt.float("phi_g_error_deg", 0.0, ge=-10.0, le=10.0),
     )
     tt.done()
+    st = _Table(top.raw("success", {}), "success", ctx)
+    success = SuccessSpec(min_two_wheel_s=st.float("min_two_wheel_s", 0.0, ge=0.0))
+    st.done()
     ta = _Table(top.raw("analytic", {}), "analytic", ctx)
     analytic = AnalyticSpec(
         training_wheel=ta.bool("training_wheel", True), unmodeled=ta.bool("unmodeled", True)
@@ -555,6 +577,7 @@ def parse_scenario(
         safety=safety,
         initiation=initiation,
         twin=twin,
+        success=success,
         analytic=analytic,
         source=where,
     )
@@ -843,13 +866,15 @@ def spec_to_dict(spec: ScenarioSpec) -> dict[str, Any]:
     if spec.goal is not None:
         out["goal"] = clean(spec.goal)
     if spec.reference is not None:
-        out["reference"] = clean(spec.reference)
+        ref = clean(spec.reference)
+        out["reference"] = ref if spec.reference.kind == "line" else {"kind": ref["kind"]}
     if spec.obstacles:
         out["obstacles"] = [clean(o) for o in spec.obstacles]
     out["controller"] = {"horizon": spec.horizon, **spec.controller}
     out["safety"] = clean(spec.safety)
     out["initiation"] = clean(spec.initiation)
     out["twin"] = clean(spec.twin)
+    out["success"] = clean(spec.success)
     out["analytic"] = clean(spec.analytic)
     return out
 
@@ -915,7 +940,7 @@ def controller_reference(spec: ScenarioSpec) -> Any:
     r = spec.reference
     assert r is not None
     return Reference(
-        kind="line",
+        kind=r.kind,
         speed=spec.vehicle.speed_mps,
         origin=(r.x0, r.y0),
         velocity=(r.vx, r.vy),

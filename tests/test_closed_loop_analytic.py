@@ -101,13 +101,15 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path, gp_path: Path)
         ("paper-b", ("vehicle.speed_mps=5.0",)),
         ("offset-pair", ()),
         ("turn-back", ()),
+        ("head-on-fast", ()),
     ],
 )
 def test_other_layouts_speeds_and_headings_succeed(
     tmp_path: Path, gp_path: Path, name: str, overrides: tuple[str, ...]
 ) -> None:
     """Not tuned to the paper's four cases: slow and fast, two offset obstacles, a start
-    heading away from the goal (a U-turn next to the analytic training wheel)."""
+    heading away from the goal (a U-turn next to the analytic training wheel), a head-on
+    start at 4 m/s whose way back is a left loop."""
     spec, rec = _run(tmp_path, gp_path, name, *overrides)
     s = rec.summary
     assert s["reached_goal"] and not s["collided"] and not s["rolled_over"], s

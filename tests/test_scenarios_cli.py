@@ -83,7 +83,7 @@ def test_run_success_and_failure_codes(
     code = main(
         [
             "run",
-            "paper-c",
+            "paper-b",
             "--out",
             str(out),
             "--seed",
@@ -98,7 +98,7 @@ def test_run_success_and_failure_codes(
     )
     assert code == 0
     spec, options = fake_runner.calls[-1]
-    assert spec.name == "paper-c" and spec.plant == "twin"
+    assert spec.name == "paper-b" and spec.plant == "twin"
     assert (options.plant, options.seed, options.use_gp, options.use_cbf) == (
         "twin",
         7,
@@ -111,7 +111,7 @@ def test_run_success_and_failure_codes(
     assert json.loads((out / "summary.json").read_text())["seed"] == 7
     # The goal moved out of reach: ran, but failed its success criterion -> exit 1.
     assert (
-        main(["run", "paper-c", "--out", str(tmp_path / "r2"), "--quiet", "--set", "goal.x=100"])
+        main(["run", "paper-b", "--out", str(tmp_path / "r2"), "--quiet", "--set", "goal.x=100"])
         == 1
     )
 

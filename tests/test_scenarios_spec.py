@@ -74,7 +74,7 @@ def error_of(tmp_path: Path, text: str, overrides: list[str] | None = None) -> s
 def test_builtin_scenario_loads_and_maps(name: str) -> None:
     spec = load_scenario(name, [])
     assert spec.name == name
-    assert spec.plant == "analytic"
+    assert spec.plant == ("twin" if name.startswith("twin-") else "analytic")
     assert (spec.goal is None) != (spec.reference is None)
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
     assert isinstance(cfg, ControllerConfig)

@@ -78,6 +78,10 @@ class TwinConfig:
     servo_delay_s: float = 0.0
     sensor_noise: float = 0.0
     sensor_delay_s: float = 0.0
+    # [rad] error of the balance-angle calibration: the observed roll is tilt - (phi_G + this),
+    # as with a mis-calibrated IMU (the paper's experiment, DESIGN 2b: the truck balances
+    # off-centre and drives a circle).
+    phi_g_error: float = 0.0
     model_path: str | None = None
     check_warnings: bool = True
     history: int = 50  # last true states kept for PlantDivergedError
@@ -92,6 +96,10 @@ class TwinConfig:
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise PlantConfigError(f"twin.{key} must be finite and > 0, got {v!r}")
+        if not (math.isfinite(self.phi_g_error) and abs(self.phi_g_error) <= math.radians(10)):
+            raise PlantConfigError(
+                f"twin.phi_g_error must be within +-10 deg, got {self.phi_g_error!r} rad"
+            )
         for key in ("servo_delay_s", "sensor_noise", "sensor_delay_s"):
             v = getattr(self, key)
             if not (math.isfinite(v) and v >= 0):
@@ -471,7 +479,8 @@ class TruckTwin:
         t = self._true
         assert t is not None
         return TruckState(
-            t=float(d.time), x=t.x, y=t.y, yaw=yaw, roll=tilt - self.phi_g, roll_rate=tilt_rate,
+            t=float(d.time), x=t.x, y=t.y, yaw=yaw,
+            roll=tilt - self.phi_g - self.config.phi_g_error, roll_rate=tilt_rate,
             speed=float(d.sensordata[ids.sens_enc_rr]) * self.wheel_radius,
             steer=float(d.sensordata[ids.sens_steer]), yaw_rate=yaw_rate,
             x_dot=t.x_dot, y_dot=t.y_dot,

@@ -1,0 +1,55 @@
+"""The asymmetric goal approach: path lengths against geometry, side choice."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control.pursuit import goal_is_inside_turn, shorter_turn_side, turn_then_straight_length
+
+
+def _simulate_length(px, py, yaw, gx, gy, radius, side, ds=1e-3):
+    """Drive the described path numerically: straight while the goal is inside the circle,
+    turn until the goal is dead ahead, then straight; return the distance driven."""
+    length = 0.0
+    while goal_is_inside_turn(px, py, yaw, gx, gy, radius, side):
+        px, py, length = px + ds * math.cos(yaw), py + ds * math.sin(yaw), length + ds
+    for _ in range(int(2 * math.pi * radius / ds) + 2):
+        bearing = math.atan2(gy - py, gx - px)
+        if abs(math.remainder(bearing - yaw, 2 * math.pi)) < 2e-3:
+            break
+        yaw += side * ds / radius
+        px, py, length = px + ds * math.cos(yaw), py + ds * math.sin(yaw), length + ds
+    return length + math.hypot(gx - px, gy - py)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_turn_then_straight_length_matches_driving_the_path(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    px, py = rng.uniform(-3, 3, 2).tolist()
+    yaw = float(rng.uniform(-math.pi, math.pi))
+    gx, gy = rng.uniform(-8, 8, 2).tolist()
+    radius = float(rng.uniform(1.0, 6.0))
+    for side in (1.0, -1.0):
+        exact = turn_then_straight_length(px, py, yaw, gx, gy, radius, side)
+        driven = _simulate_length(px, py, yaw, gx, gy, radius, side)
+        assert exact == pytest.approx(driven, abs=0.05), (side, exact, driven)
+
+
+def test_goal_straight_ahead_costs_its_distance() -> None:
+    assert turn_then_straight_length(0, 0, 0, 7, 0, 2.0, 1.0) == pytest.approx(7.0)
+    assert turn_then_straight_length(0, 0, 0, 7, 0, 2.0, -1.0) == pytest.approx(7.0)
+
+
+def test_tight_left_loop_beats_a_wide_right_turn_that_holds_the_goal() -> None:
+    """Goal 5 m to the right: inside a 9 m right circle, outside a 2.4 m left one."""
+    assert goal_is_inside_turn(0, 0, 0, 0, -5, 9.0, -1.0)
+    assert shorter_turn_side(0, 0, 0, 0, -5, radius_left=2.4, radius_right=9.0) == 1.0
+    # symmetric radii: the goal's own side
+    assert shorter_turn_side(0, 0, 0, 3, -5, radius_left=2.0, radius_right=2.0) == -1.0
+
+
+def test_dead_behind_ties_go_left() -> None:
+    assert shorter_turn_side(0, 0, 0, -6, 0, 2.0, 2.0, prefer_left_by=0.5) == 1.0
