@@ -49,7 +49,17 @@ class ControllerConfig:
     margin: MarginKind = "sigma"
     margin_probability: float = 0.95  # eta for the "sigma" margin
     margin_time: float = 1.0  # [s] T_m of the "sigma" margin, delta = z sigma T_m^2 / 2
+    # [s] T_m of the roll bound's "sigma" margin. The roll loop corrects
+    # a roll-acceleration error within ~0.3 s, and on the twin the GP's roll sigma
+    # (1-4 rad/s^2, the size of the nominal model's own error) with T_m = 1 s takes more
+    # than the whole +3.5 deg band: 0 turns the roll margin off and keeps the obstacle one.
+    roll_margin_time: float = 1.0
     slack_weight: float = 1.0e4  # L1 weight per barrier per step
+    # [m] how far the vehicle's body reaches beyond C2 in the ground plane; added to every
+    # obstacle's buffer. 0 for the paper's point model; ~0.66 m for the MuJoCo truck (C2 is
+    # its rear-right contact point, the front-left chassis corner is 0.66 m away on two
+    # wheels), or its geoms touch an obstacle while h >= 0.
+    footprint_radius: float = 0.0
     # Roll law (eq 21) and speed scheduling of its gains
     # kd: the paper's kd = 20 with kp = 35 is overdamped (poles -1.9 and -18 1/s): the roll
     # trails the BEM target by ~0.5 s and the truck overshoots every turn. kd = 12 ~ 2 sqrt(kp)

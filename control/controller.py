@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -39,7 +39,7 @@ from control.config import ControllerConfig
 from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
 from control.nominal import balance_roll_closed_form, roll_drift, roll_gain
 from control.params import TruckParams
-from control.pursuit import goal_is_inside_turn, shorter_turn_side
+from control.pursuit import goal_is_inside_turn, left_pass_is_easier, shorter_turn_side
 from control.qp import SOLUTION_STATUSES, make_qp_solver
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_law import SteerCommand, roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
@@ -142,8 +142,11 @@ class SkiStuntController:
     ) -> None:
         self.p = params
         self.cfg = config
-        self.obstacles = tuple(obstacles) if config.use_cbf else ()
-        self.all_obstacles = tuple(obstacles)
+        # The barriers keep C2 (a point on the contact line) outside R + R_eps; the body
+        # reaches ``footprint_radius`` beyond C2, so every obstacle grows by it.
+        grown = tuple(replace(ob, buffer=ob.buffer + config.footprint_radius) for ob in obstacles)
+        self.obstacles = grown if config.use_cbf else ()
+        self.all_obstacles = grown
         self.residual: ResidualModel = (
             residual if (residual is not None and config.use_gp) else ZeroResidual()
         )
@@ -281,6 +284,7 @@ class SkiStuntController:
         u_yaw_lo: float,
         u_yaw_hi: float,
         lateral_accel: float = 0.0,
+        u_yaw_floor: float = -math.inf,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Roll the nominal law forward over the horizon: u_nom (H, 2) and the states it
         reaches, chi_d = [x, y, roll_e, x_dot, y_dot, 0] at steps 1..H (H, 6). The MPC tracks this
@@ -312,7 +316,7 @@ class SkiStuntController:
             )
             if k == 0:
                 side_now = self._last_goal_side
-            u_cmd = min(max(u_pursuit - lateral_accel / v, u_yaw_lo), u_yaw_hi)
+            u_cmd = min(max(u_pursuit - lateral_accel / v, u_yaw_lo, u_yaw_floor), u_yaw_hi)
             u_rows.append((u_v, u_cmd))
             u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
             step = dt * (v + 0.5 * dt * u_v)
@@ -370,12 +374,19 @@ class SkiStuntController:
         self._speed_cmd_prev = v
         return v
 
-    def _tie_break(self, state: TruckState, u_nom: np.ndarray) -> bool:
-        """Bias the nominal yaw rate left when heading at an obstacle centre (module doc)."""
+    def _tie_break(self, state: TruckState) -> float:
+        """The floor [rad/s] of the nominal yaw rate: a left bias when heading at an obstacle
+        centre (module doc), -inf otherwise. Applied inside the nominal rollout, so the
+        states the MPC tracks go left too (a bias on u_nom alone, with chi_d still heading
+        at the obstacle, lost to the barrier's local push to the near side)."""
         cfg = self.cfg
         pos = np.array([state.x, state.y])
         heading = np.array([math.cos(state.yaw), math.sin(state.yaw)])
         hit = False
+        v = max(state.speed, cfg.min_speed)
+        kappa_left = self.p.gravity * math.tan(-cfg.roll_min) / v**2
+        kappa_right = self.p.gravity * math.tan(cfg.roll_max) / v**2
+        asymmetric = kappa_right < 0.9 * kappa_left
         for ob in self.obstacles:
             c = np.array([ob.x, ob.y])
             rho = ob.radius + ob.buffer
@@ -383,13 +394,26 @@ class SkiStuntController:
             dist = float(np.hypot(*(c - pos)))
             if ahead <= 0 or dist > rho + max(4.0 * state.speed, 6.0):
                 continue
-            if abs(head_on_alignment(pos, state.yaw, c, rho)) < cfg.tie_break_width:
+            offset = head_on_alignment(pos, state.yaw, c, rho)
+            if abs(offset) < cfg.tie_break_width:
                 hit = True
-        if hit:
-            # a left turn leans toward the lifted side: its limit is roll_min
-            band = self.p.gravity * math.tan(-cfg.roll_min) / max(state.speed, cfg.min_speed)
-            u_nom[:, 1] = np.maximum(u_nom[:, 1], cfg.tie_break_fraction * band)
-        return hit
+            # With an asymmetric band (a training wheel at roll_max) right turns are the
+            # weak side. Whenever the heading line cuts the obstacle and passing it on the
+            # left asks less of the turning ability, go left: the barrier alone picks the
+            # near side late and locally, and the pursuit law may turn INTO the obstacle on
+            # its way back to a line (twin-slalom: 6 of 20 randomised runs hit an obstacle
+            # with the head-on rule alone).
+            elif (
+                asymmetric
+                and abs(offset) < 1.0
+                and left_pass_is_easier(offset * rho, ahead - rho, rho, kappa_left, kappa_right)
+            ):
+                hit = True
+        if not hit:
+            return -math.inf
+        # a left turn leans toward the lifted side: its limit is roll_min
+        band = self.p.gravity * math.tan(-cfg.roll_min) / max(state.speed, cfg.min_speed)
+        return cfg.tie_break_fraction * band
 
     def _roll_residual(self, state: TruckState, steer: float, around: float):
         """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady
@@ -505,9 +529,10 @@ class SkiStuntController:
             margin_m = sigma_margin(
                 float(np.hypot(sig[0], sig[1])), cfg.margin_probability, cfg.margin_time
             )
-            roll_max_eff = cfg.roll_max - sigma_margin(
-                float(sig[2]), cfg.margin_probability, cfg.margin_time
-            )
+            if cfg.roll_margin_time > 0:
+                roll_max_eff = cfg.roll_max - sigma_margin(
+                    float(sig[2]), cfg.margin_probability, cfg.roll_margin_time
+                )
         elif cfg.margin == "paper":
             h_margin = float(sig[0] ** 2 + sig[1] ** 2)
             roll_margin_h = float(sig[2] ** 2)
@@ -522,8 +547,11 @@ class SkiStuntController:
         u_lo, u_hi = -p.gravity * math.tan(band[1]) / speed, -p.gravity * math.tan(band[0]) / speed
         lateral = self._lateral_residual(state, mu)
         n_vec = np.array([-math.sin(state.yaw), math.cos(state.yaw)])
-        u_nom, chi_d = self._nominal_plan(state, ref, speed_cmd, u_lo, u_hi, float(lateral @ n_vec))
-        tie = self._tie_break(state, u_nom)
+        floor = self._tie_break(state)
+        tie = math.isfinite(floor)
+        u_nom, chi_d = self._nominal_plan(
+            state, ref, speed_cmd, u_lo, u_hi, float(lateral @ n_vec), u_yaw_floor=floor
+        )
         if self._have_plan:
             u_bar = np.vstack([self._plan[1:], self._plan[-1:]])
             u_bar[:, 0] = u_nom[:, 0]

@@ -86,3 +86,32 @@ def shorter_turn_side(
     left = turn_then_straight_length(px, py, yaw, gx, gy, radius_left, 1.0)
     right = turn_then_straight_length(px, py, yaw, gx, gy, radius_right, -1.0)
     return 1.0 if left <= right + prefer_left_by else -1.0
+
+
+def lateral_reach(distance: float, curvature: float) -> float:
+    """[m] How far sideways a truck gets within ``distance`` [m] of travel by turning at
+    ``curvature`` [1/m] from straight: (1 - cos(kappa s)) / kappa up to a quarter turn,
+    then straight sideways (1/kappa + the rest of the distance)."""
+    kappa = max(curvature, 1e-9)
+    theta = kappa * max(distance, 0.0)
+    if theta <= 0.5 * math.pi:
+        return (1.0 - math.cos(theta)) / kappa
+    return 1.0 / kappa + max(distance, 0.0) - 0.5 * math.pi / kappa
+
+
+def left_pass_is_easier(
+    lateral_offset: float,
+    distance: float,
+    rho: float,
+    kappa_left: float,
+    kappa_right: float,
+) -> bool:
+    """Whether passing an obstacle on its LEFT asks for less of the turning ability than
+    passing it on its right. ``lateral_offset`` [m]: the centre's offset from the heading
+    line (> 0 left); ``distance`` [m] left to reach the obstacle's edge; ``rho`` [m] its
+    radius plus buffer. Passing left needs rho + offset sideways to the left, right
+    rho - offset to the right; each is divided by what that side's limit curvature reaches
+    in the distance. With a symmetric band this is just offset < 0."""
+    need_left = (rho + lateral_offset) / max(lateral_reach(distance, kappa_left), 1e-9)
+    need_right = (rho - lateral_offset) / max(lateral_reach(distance, kappa_right), 1e-9)
+    return need_left < need_right

@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from scenarios.results import _fsync_dir, atomic_write_bytes
+from scenarios.results import atomic_write_bytes, fsync_dir
 from scenarios.spec import ScenarioSpec, ramp
 from scenarios.spec import obstacles as spec_obstacles
 
@@ -230,7 +230,7 @@ class RunRecorder:
         try:
             self._write(tmp, trajectory, events, summary)
             os.replace(tmp, self.path)
-            _fsync_dir(self.out_dir)
+            fsync_dir(self.out_dir)
             if self.mode == "spawn":
                 open_viewer(self.path)
         except Exception as exc:

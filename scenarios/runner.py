@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -176,11 +176,16 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
     cfg = controller_config(spec, use_cbf=options.use_cbf, use_gp=use_gp)
     plant = make_plant(spec, options.plant)
     residual = load_residual(options.plant, options)
+    state = plant.reset(start_pose(spec), seed=options.seed)
+    # The barriers act on the point C2; a plant with a body (the twin) reports how far it
+    # reaches beyond C2, and the controller grows every obstacle by that much.
+    footprint = getattr(plant, "footprint_radius", None)
+    if footprint is not None:
+        cfg = replace(cfg, footprint_radius=max(cfg.footprint_radius, float(footprint())))
     ctl = SkiStuntController(
         nominal_params(options.plant), cfg, obstacles(spec), residual, initiation_plan(spec)
     )
     ref = controller_reference(spec)
-    state = plant.reset(start_pose(spec), seed=options.seed)
     recorder = recording.open_recorder(options.rerun, out_dir, spec, plant, state.t)  # or None
     ctl.reset(state)
     rows: list[dict[str, float]] = []
@@ -242,6 +247,7 @@ def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
         summary["cbf_gains"] = ctl.obs_gains.source
         summary["margin"] = cfg.margin
         summary["kp"], summary["kd"] = cfg.kp, cfg.kd
+        summary["footprint_radius_m"] = cfg.footprint_radius
         # before summary.json (written last, it marks a complete record); never raises
         summary.update(recording.finish(recorder, trajectory, events, summary))
         results.write_run(out_dir, summary, trajectory, events, spec)

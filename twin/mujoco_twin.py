@@ -47,7 +47,7 @@ from twin.interface import (
     TrueAccelerations,
 )
 from twin.params import measure_truck_params
-from twin.poses import BodyPoses, body_names, body_poses
+from twin.poses import BodyPoses, body_names, body_poses, truck_body_ids
 from twin.scene import build_scene_spec, compile_spec
 
 # Standard deviations of the sensor noise at sensor_noise = 1 (SI, radians), in the order
@@ -263,6 +263,7 @@ class TruckTwin:
         self._rolled_latch = False
         self._drive_gains: dict[int, tuple[float, float]] = {}
         self._body_names: tuple[str, ...] | None = None
+        self._truck_bodies = frozenset(truck_body_ids(self.model))
 
     # ------------------------------------------------------------------ reset
     def reset(self, start: StartPose, seed: int = 0) -> TruckState:
@@ -596,6 +597,25 @@ class TruckTwin:
     def random_sample(self) -> rnd.RandomSample:
         """What the last reset drew (identity without randomisation)."""
         return self._sample
+
+    def footprint_radius(self) -> float:
+        """[m] How far the truck's collision geoms reach beyond C2 in the ground plane, in
+        the current pose: the largest horizontal distance from C2 to a corner of any truck
+        geom's bounding box (``geom_aabb``, geom frame). The controller grows obstacles by it:
+        its barriers keep only the point C2 outside R + R_eps."""
+        m, d = self.model, self.data
+        c2 = d.site_xpos[self.ids.site_c2]
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        reach = 0.0
+        for g in range(m.ngeom):
+            if m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0:
+                continue  # visual only
+            if int(m.geom_bodyid[g]) not in self._truck_bodies:
+                continue
+            centre, half = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            corners = (signs * half + centre) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            reach = max(reach, float(np.max(np.hypot(*(corners[:, :2] - c2[:2]).T))))
+        return reach
 
     def body_poses(self) -> BodyPoses:
         """World poses of every body of the scene now (read-only, for visualisation):

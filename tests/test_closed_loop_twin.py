@@ -1,0 +1,81 @@
+"""Closed-loop properties of the built-in twin scenarios on the MuJoCo truck (issue 5).
+
+Each scenario runs on two randomised seeds here (the 20-seed table is a CLI sweep:
+``skistunt sweep twin-obstacle --seeds 20 --jobs 2``). Without the GP: the shipped twin GP
+is measured separately (docs/STATUS.md)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenarios.runner import RunOptions, run_scenario
+from scenarios.spec import load_scenario
+
+pytestmark = pytest.mark.slow
+
+TWIN_SCENARIOS = ["twin-sharp-turn", "twin-ramp", "twin-obstacle", "twin-slalom", "twin-circle"]
+
+
+def _run(tmp_path: Path, name: str, seed: int, *overrides: str, cbf: bool = True):
+    spec = load_scenario(name, list(overrides))
+    opts = RunOptions(
+        plant="twin",
+        seed=seed,
+        out_dir=tmp_path / f"{name}-{seed}-{cbf}",
+        use_cbf=cbf,
+        use_gp=False,
+        plots=False,
+    )
+    return spec, run_scenario(spec, opts)
+
+
+@pytest.mark.parametrize("seed", [3, 11])
+@pytest.mark.parametrize("name", TWIN_SCENARIOS)
+def test_twin_scenario_succeeds_on_two_wheels(tmp_path: Path, name: str, seed: int) -> None:
+    spec, rec = _run(tmp_path, name, seed)
+    s = rec.summary
+    assert s["success"], s
+    assert not s["collided"] and not s["rolled_over"]
+    assert s["two_wheel_s"] >= max(5.0, spec.success.min_two_wheel_s)
+    tr = rec.trajectory
+    up = tr["two_wheel"].astype(bool) & tr["phase_balance"].astype(bool)
+    # Once balanced, the true roll stays below the training wheel (+4.8 deg) ...
+    assert tr["roll"][up].max() < math.radians(4.8)
+    # ... and, a second after the handover (a ramp's wheels may still bounce), the truck never
+    # falls back onto four wheels.
+    first = int(np.argmax(up)) + 50
+    assert up[first:].all()
+    for ob in spec.obstacles:
+        assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
+
+
+def test_twin_without_cbf_hits_the_obstacle(tmp_path: Path) -> None:
+    _, rec = _run(tmp_path, "twin-obstacle", 3, cbf=False)
+    assert rec.summary["collided"] and not rec.success
+
+
+def test_twin_sharp_turn_respects_the_roll_rate_bound(tmp_path: Path) -> None:
+    """The roll barriers filter the steering through the whole initiation: the true roll
+    rate stays within its bound (plus the sampled-data slack of one control period)."""
+    spec, rec = _run(tmp_path, "twin-sharp-turn", 5)
+    rate_max = math.radians(spec.safety.roll_rate_max_deg_s)
+    assert np.abs(rec.trajectory["roll_rate"]).max() <= 1.1 * rate_max
+
+
+def test_twin_circle_calibration_error_drives_a_circle(tmp_path: Path) -> None:
+    """The paper's experiment: a phi_G error makes the truck balance off-centre, so it turns
+    steadily; the nominal twin with no error drives straight. (Randomised twins have their
+    own CoM offsets, i.e. their own calibration errors, so this compares nominal twins.)"""
+    _, rec = _run(tmp_path, "twin-circle", 2, "twin.randomize=false")
+    tr = rec.trajectory
+    late = tr["t"] > 8.0
+    curvature = np.abs(tr["yaw_rate"][late] / tr["speed"][late])
+    assert np.median(curvature) > 0.2  # a circle of radius below 5 m
+    _, straight = _run(tmp_path, "twin-circle", 2, "twin.randomize=false", "twin.phi_g_error_deg=0")
+    tr0 = straight.trajectory
+    late0 = tr0["t"] > 8.0
+    assert np.median(np.abs(tr0["yaw_rate"][late0] / tr0["speed"][late0])) < 0.02
