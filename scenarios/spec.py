@@ -42,7 +42,8 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                  handover_roll_deg  float  balance control takes over above this roll [deg],
                                            in (-90, 0]                                  (-25)
                  timeout_s          float  give up if not on two wheels after this [s], > 0 (3)
-                 ramp_distance_m    float  ramp foot ahead of the start along yaw [m], >= 0 (1.5)
+                 ramp_distance_m    float  ramp foot ahead of the start along yaw [m], >= 0
+                                           (where C2 is at start_s: start speed x start_s)
                  ramp_length_m      float  > 0                                          (0.8)
                  ramp_width_m       float  > 0                                          (0.3)
                  ramp_height_m      float  > 0                                         (0.15)
@@ -207,7 +208,7 @@ class InitiationSpec:
     steer_deg: float = 30.0
     handover_roll_deg: float = -25.0
     timeout_s: float = 3.0
-    ramp_distance_m: float = 1.5
+    ramp_distance_m: float | None = None  # None: start speed x start_s
     ramp_length_m: float = 0.8
     ramp_width_m: float = 0.3
     ramp_height_m: float = 0.15
@@ -515,7 +516,7 @@ def parse_scenario(
         steer_deg=it.float("steer_deg", 30.0, ge=-45.0, le=45.0),
         handover_roll_deg=it.float("handover_roll_deg", -25.0, gt=-90.0, le=0.0),
         timeout_s=it.float("timeout_s", 3.0, gt=0.0),
-        ramp_distance_m=it.float("ramp_distance_m", 1.5, ge=0.0),
+        ramp_distance_m=it.float("ramp_distance_m", None, ge=0.0),
         ramp_length_m=it.float("ramp_length_m", 0.8, gt=0.0),
         ramp_width_m=it.float("ramp_width_m", 0.3, gt=0.0),
         ramp_height_m=it.float("ramp_height_m", 0.15, gt=0.0),
@@ -705,9 +706,15 @@ def ramp(spec: ScenarioSpec) -> Ramp | None:
     if ini.kind != "ramp":
         return None
     yaw = math.radians(spec.start.yaw_deg)
+    # The truck drives straight at its start speed until the initiation: at start_s C2 is here.
+    dist = (
+        ini.ramp_distance_m
+        if ini.ramp_distance_m is not None
+        else spec.start_speed_mps * ini.start_s
+    )
     return Ramp(
-        x=spec.start.x + ini.ramp_distance_m * math.cos(yaw),
-        y=spec.start.y + ini.ramp_distance_m * math.sin(yaw),
+        x=spec.start.x + dist * math.cos(yaw),
+        y=spec.start.y + dist * math.sin(yaw),
         yaw=yaw,
         length=ini.ramp_length_m,
         width=ini.ramp_width_m,

@@ -304,3 +304,18 @@ def test_controller_reference_and_initiation_plan() -> None:
     assert plan.steer == pytest.approx(math.radians(30.0))
     a = controller_reference(load_scenario("paper-a"))
     assert a.kind == "goal" and a.goal == (10.0, 10.0) and a.speed == 2.5
+
+
+def test_ramp_is_placed_where_the_truck_is_at_start_s() -> None:
+    """[initiation] kind = "ramp": the foot sits where C2 is at start_s (straight at the
+    start speed), unless ramp_distance_m says otherwise."""
+    from scenarios.spec import ramp
+
+    spec = load_scenario("twin-ramp", ["initiation.start_s=2.0", "start.yaw_deg=30"])
+    r = ramp(spec)
+    assert r is not None
+    dist = spec.start_speed_mps * 2.0
+    assert r.x == pytest.approx(spec.start.x + dist * math.cos(math.radians(30)))
+    assert r.y == pytest.approx(spec.start.y + dist * math.sin(math.radians(30)))
+    fixed = ramp(load_scenario("twin-ramp", ["initiation.ramp_distance_m=1.5"]))
+    assert fixed is not None and fixed.x == pytest.approx(1.5)
