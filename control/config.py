@@ -66,6 +66,10 @@ class ControllerConfig:
     # is critically damped (double pole at -5.9 1/s). Set kd = 20 to run the paper's value.
     kp: float = 35.0  # [1/s^2]
     kd: float = 12.0  # [1/s]
+    # Integral action on the roll error (off by default): the nominal model's drift error
+    # leaves a steady roll offset, ~0.25 deg short of the BEM in the twin's right turns.
+    roll_ki: float = 0.0  # [1/s^3]
+    roll_ki_limit: float = 3.0  # [rad/s^2] bound of the integral's contribution
     gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
     # Steering and speed
     steer_max: float = math.radians(30.0)  # [rad]

@@ -172,6 +172,7 @@ class SkiStuntController:
         self._bem_offset = 0.0
         self._phase: Phase = "balance"
         self._speed_cmd_prev: float | None = None  # [m/s] for the slew limit
+        self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
         self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
         self._last_goal_side = 0.0
         self._initiate_t0: float | None = None  # [s] when the sharp turn began
@@ -458,6 +459,9 @@ class SkiStuntController:
         gains,
         mu_roll: float,
     ) -> float:  # type: ignore[no-untyped-def]
+        # Integral action enters as a disturbance estimate beside the GP term:
+        # ki * int(roll - roll_e) dt (0 unless controller.roll_ki > 0).
+        mu_roll = mu_roll + self.cfg.roll_ki * self._roll_err_int
         return roll_law_yaw_rate(
             self.p,
             state.roll,
@@ -642,6 +646,11 @@ class SkiStuntController:
         gains = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)
         mu_roll = float(mu[2]) if cfg.gp_in_roll_law else 0.0
         if self._phase == "balance":
+            if cfg.roll_ki > 0:  # anti-windup: the integral's term stays within roll_ki_limit
+                lim = cfg.roll_ki_limit / cfg.roll_ki
+                self._roll_err_int = min(
+                    max(self._roll_err_int + (state.roll - roll_e) * cfg.dt, -lim), lim
+                )
             u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
             # The residual depends on the steering this very law chooses (the paper's plant:
             # the true roll gain is J_nom / J_true of the nominal one), so the GP term taken

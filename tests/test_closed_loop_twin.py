@@ -79,3 +79,20 @@ def test_twin_circle_calibration_error_drives_a_circle(tmp_path: Path) -> None:
     tr0 = straight.trajectory
     late0 = tr0["t"] > 8.0
     assert np.median(np.abs(tr0["yaw_rate"][late0] / tr0["speed"][late0])) < 0.02
+
+
+def test_roll_integral_action_removes_the_steady_roll_offset(tmp_path: Path) -> None:
+    """controller.roll_ki (off by default): with a calibration error the roll law alone
+    settles off its BEM target (the nominal drift is wrong there); the integral removes it."""
+
+    def offset(ki: float) -> float:
+        _, rec = _run(
+            tmp_path, "twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}"
+        )
+        tr = rec.trajectory
+        late = tr["t"] > 8.0
+        return float(np.median(np.abs(tr["roll_observed"][late] - tr["roll_target"][late])))
+
+    without = offset(0.0)
+    assert without > math.radians(0.5)
+    assert offset(20.0) < 0.1 * without
