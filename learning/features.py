@@ -111,6 +111,11 @@ CAUSAL_NO_RATE = FeatureSet(
     columns=("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed"),
     description="causal set without steer_rate (cannot represent the yaw_dd roll term)",
 )
+CAUSAL_BODY = FeatureSet(
+    name="causal_body",
+    columns=("roll", "roll_rate", "steer", "speed", "steer_rate"),
+    description="causal set without the world-frame velocities: heading-invariant (the twin)",
+)
 PAPER = FeatureSet(
     name="paper",
     columns=("x_dot", "y_dot", "x_dd", "y_dd", "roll", "roll_rate", "roll_dd", "steer", "speed"),
@@ -118,7 +123,9 @@ PAPER = FeatureSet(
     leaks_target=True,
 )
 
-FEATURE_SETS: dict[str, FeatureSet] = {fs.name: fs for fs in (CAUSAL, CAUSAL_NO_RATE, PAPER)}
+FEATURE_SETS: dict[str, FeatureSet] = {
+    fs.name: fs for fs in (CAUSAL, CAUSAL_NO_RATE, CAUSAL_BODY, PAPER)
+}
 DEFAULT_FEATURE_SET = CAUSAL
 
 
