@@ -248,11 +248,9 @@ class SkiStuntController:
             k_left, k_right = max(frac * kappa_left, 1e-6), max(frac * kappa_right, 1e-6)
             if ahead and abs(kappa_goal) <= (k_left if side > 0 else k_right):
                 kappa = self.cfg.heading_gain * kappa_goal
-                self._last_goal_side = side
             else:
                 # The asymmetric band makes the far side's loop often the shorter path.
                 side = self._approach_side(px, py, yaw, tx, ty, k_left, k_right)
-                self._last_goal_side = side
                 k_side = k_left if side > 0 else k_right
                 if goal_is_inside_turn(px, py, yaw, tx, ty, 1.0 / k_side, side):
                     kappa = 0.0  # drive straight until the goal leaves the circle
@@ -265,7 +263,7 @@ class SkiStuntController:
             # asymmetric band a tight left U-turn beats a wide right one).
             side = self._approach_side(px, py, yaw, tx, ty, kappa_left, kappa_right)
             kappa = side * max(kappa_left if side > 0 else kappa_right, 1e-6)
-        self._last_goal_side = side if ref.kind == "line" else self._last_goal_side
+        self._last_goal_side = side  # the side chosen at this state, for the hysteresis
         return speed * min(max(kappa, -kappa_right), kappa_left)
 
     def _approach_side(
@@ -475,8 +473,11 @@ class SkiStuntController:
             self.cfg.min_speed,
         )
 
-    def _steer_command(self, state: TruckState, u_yaw: float, speed: float) -> SteerCommand:
-        """Steering for a yaw rate with the configured angle and rate limits."""
+    def _steer_command(
+        self, state: TruckState, u_yaw: float, speed: float, rate_limited: bool = True
+    ) -> SteerCommand:
+        """Steering for a yaw rate with the configured angle limit and (unless
+        ``rate_limited`` is False, e.g. for the BEM's planned steer) rate limit."""
         cfg = self.cfg
         return steer_for_yaw_rate(
             self.p,
@@ -485,7 +486,7 @@ class SkiStuntController:
             state.roll,
             self._steer_cmd_prev,
             steer_max=cfg.steer_max,
-            steer_rate_max=cfg.steer_rate_max,
+            steer_rate_max=cfg.steer_rate_max if rate_limited else math.inf,
             dt=cfg.dt,
             min_speed=cfg.min_speed,
         )
@@ -617,17 +618,7 @@ class SkiStuntController:
         u_plan = plan[0]
 
         # BEM from the plan (line 6) and its rates along the plan
-        steer_plan = steer_for_yaw_rate(
-            p,
-            u_plan[1],
-            speed,
-            state.roll,
-            self._steer_cmd_prev,
-            steer_max=cfg.steer_max,
-            steer_rate_max=math.inf,
-            dt=cfg.dt,
-            min_speed=cfg.min_speed,
-        ).steer
+        steer_plan = self._steer_command(state, float(u_plan[1]), speed, rate_limited=False).steer
         roll_e, bem_it = self._bem(state, float(u_plan[1]), steer_plan)
         offset = roll_e - math.atan(-speed * u_plan[1] / p.gravity)
         self._bem_offset = offset

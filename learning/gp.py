@@ -110,6 +110,23 @@ class GPMetadata:
         return GPMetadata(**d)
 
 
+def model_array_shapes(n: int, d: int) -> dict[str, tuple[int, ...]]:
+    """Shape of every array of a fitted model with n training points of d features (three
+    outputs); the model checks itself and its file loader against the same table."""
+    return {
+        "x_mean": (d,),
+        "x_scale": (d,),
+        "y_mean": (3,),
+        "y_scale": (3,),
+        "alpha": (3, n),
+        "chol": (3, n, n),
+        "length_scales": (3, d),
+        "signal_variance": (3,),
+        "noise_variance": (3,),
+        "log_marginal_likelihood": (3,),
+    }
+
+
 @dataclass(frozen=True, eq=False)
 class ResidualGP:
     """A fitted residual GP as plain arrays (standardised units unless noted).
@@ -144,19 +161,7 @@ class ResidualGP:
 
     def __post_init__(self) -> None:
         n, d = self.x_train.shape
-        expect = {
-            "x_mean": (d,),
-            "x_scale": (d,),
-            "y_mean": (3,),
-            "y_scale": (3,),
-            "alpha": (3, n),
-            "chol": (3, n, n),
-            "length_scales": (3, d),
-            "signal_variance": (3,),
-            "noise_variance": (3,),
-            "log_marginal_likelihood": (3,),
-        }
-        for name, shape in expect.items():
+        for name, shape in model_array_shapes(n, d).items():
             if getattr(self, name).shape != shape:
                 raise ValueError(
                     f"ResidualGP.{name} has shape {getattr(self, name).shape}, expected {shape}"

@@ -58,7 +58,7 @@ import numpy as np
 from control.params import TruckParams
 from learning.dataset import ResidualDataset, array_digest
 from learning.features import get_feature_set
-from learning.gp import GPMetadata, ResidualGP, cholesky_factors
+from learning.gp import GPMetadata, ResidualGP, cholesky_factors, model_array_shapes
 from learning.residuals import NOMINAL_VARIANTS, TARGET_NAMES, TARGET_UNITS
 from learning.samples import RAW_COLUMNS, RAW_UNITS, Samples
 
@@ -353,18 +353,7 @@ def load_model(path: str | os.PathLike[str]) -> ResidualGP:
     n, d = arrays["x_train"].shape
     if d != len(names):
         raise _fail(p, f"x_train has {d} columns for {len(names)} feature names")
-    for name, shape in {
-        "x_mean": (d,),
-        "x_scale": (d,),
-        "y_mean": (3,),
-        "y_scale": (3,),
-        "alpha": (3, n),
-        "chol": (3, n, n),
-        "length_scales": (3, d),
-        "signal_variance": (3,),
-        "noise_variance": (3,),
-        "log_marginal_likelihood": (3,),
-    }.items():
+    for name, shape in model_array_shapes(n, d).items():
         if name in arrays:  # chol is absent when the factors are rebuilt below
             _shape(p, arrays, name, shape)
     for name in ("x_scale", "y_scale", "length_scales", "signal_variance", "noise_variance"):

@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 
 from scenarios.gp_adapter import ensure_default_analytic_gp
-from scenarios.runner import RunOptions, run_scenario
-from scenarios.spec import load_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -21,27 +19,17 @@ def gp_path() -> Path:
     return ensure_default_analytic_gp()
 
 
-def _run(
-    tmp_path: Path, gp: Path | None, name: str, *overrides: str, cbf: bool = True, seed: int = 0
-):
-    spec = load_scenario(name, list(overrides))
-    opts = RunOptions(
-        plant="analytic",
-        seed=seed,
-        out_dir=tmp_path / f"{name}-{len(overrides)}-{cbf}-{gp is not None}",
-        use_cbf=cbf,
-        use_gp=gp is not None,
-        gp_path=gp,
-        plots=False,
-    )
-    return spec, run_scenario(spec, opts)
+@pytest.fixture
+def _run(run_builtin):
+    def run(gp: Path | None, name: str, *overrides: str, cbf: bool = True, seed: int = 0):
+        return run_builtin(name, *overrides, plant="analytic", seed=seed, cbf=cbf, gp=gp)
+
+    return run
 
 
 @pytest.mark.parametrize("horizon", [1, 5, 10, 15])
-def test_paper_a_reaches_goal_without_touching_obstacle(
-    tmp_path: Path, gp_path: Path, horizon: int
-) -> None:
-    spec, rec = _run(tmp_path, gp_path, "paper-a", f"controller.horizon={horizon}")
+def test_paper_a_reaches_goal_without_touching_obstacle(_run, gp_path: Path, horizon: int) -> None:
+    spec, rec = _run(gp_path, "paper-a", f"controller.horizon={horizon}")
     s = rec.summary
     assert s["reached_goal"] and not s["collided"] and not s["rolled_over"]
     # distance from C2 to the obstacle EDGE along the whole run
@@ -53,14 +41,14 @@ def test_paper_a_reaches_goal_without_touching_obstacle(
     assert (rec.out_dir / "summary.json").exists()
 
 
-def test_no_cbf_drives_through_the_obstacle(tmp_path: Path, gp_path: Path) -> None:
-    _, rec = _run(tmp_path, gp_path, "paper-a", cbf=False)
+def test_no_cbf_drives_through_the_obstacle(_run, gp_path: Path) -> None:
+    _, rec = _run(gp_path, "paper-a", cbf=False)
     assert rec.summary["collided"] and not rec.success
 
 
-def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path, gp_path: Path) -> None:
+def test_head_on_tie_break_passes_on_the_documented_side(_run, gp_path: Path) -> None:
     """Head-on start: the truck turns LEFT (obstacle on its right), by design not round-off."""
-    spec, rec = _run(tmp_path, gp_path, "paper-a")
+    spec, rec = _run(gp_path, "paper-a")
     tr = rec.trajectory
     ob = spec.obstacles[0]
     # signed side of the path relative to the start->goal line: left of it is positive
@@ -70,15 +58,15 @@ def test_head_on_tie_break_passes_on_the_documented_side(tmp_path: Path, gp_path
     assert heading[0] * d[1] - heading[1] * d[0] > 0
 
 
-def test_same_seed_same_run(tmp_path: Path, gp_path: Path) -> None:
-    _, a = _run(tmp_path / "a", gp_path, "paper-a", "controller.horizon=5")
-    _, b = _run(tmp_path / "b", gp_path, "paper-a", "controller.horizon=5")
+def test_same_seed_same_run(_run, gp_path: Path) -> None:
+    _, a = _run(gp_path, "paper-a", "controller.horizon=5")
+    _, b = _run(gp_path, "paper-a", "controller.horizon=5")
     for key in ("x", "y", "roll", "cmd_steer"):
         np.testing.assert_array_equal(a.trajectory[key], b.trajectory[key])
 
 
-def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path, gp_path: Path) -> None:
-    spec, rec = _run(tmp_path, gp_path, "paper-c")
+def test_paper_c_roll_barriers_hold_roll_and_rate(_run, gp_path: Path) -> None:
+    spec, rec = _run(gp_path, "paper-c")
     assert rec.success, rec.summary
     tr = rec.trajectory
     lifted = tr["two_wheel"].astype(bool)
@@ -86,7 +74,7 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path, gp_path: Path)
     roll_max = math.radians(spec.safety.roll_max_deg)
     assert tr["roll"][lifted].max() <= roll_max + math.radians(0.5)
     assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
-    _, free = _run(tmp_path, gp_path, "paper-c", "safety.roll_cbf=false")
+    _, free = _run(gp_path, "paper-c", "safety.roll_cbf=false")
     # Without the barriers the roll rate passes its bound by far (~4x here). The roll angle
     # itself is held near the BEM by the roll law in this plant, so its peak is not asserted.
     assert np.abs(free.trajectory["roll_rate"]).max() > 1.5 * math.radians(
@@ -105,12 +93,12 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(tmp_path: Path, gp_path: Path)
     ],
 )
 def test_other_layouts_speeds_and_headings_succeed(
-    tmp_path: Path, gp_path: Path, name: str, overrides: tuple[str, ...]
+    _run, gp_path: Path, name: str, overrides: tuple[str, ...]
 ) -> None:
     """Not tuned to the paper's four cases: slow and fast, two offset obstacles, a start
     heading away from the goal (a U-turn next to the analytic training wheel), a head-on
     start at 4 m/s whose way back is a left loop."""
-    spec, rec = _run(tmp_path, gp_path, name, *overrides)
+    spec, rec = _run(gp_path, name, *overrides)
     s = rec.summary
     assert s["reached_goal"] and not s["collided"] and not s["rolled_over"], s
     tr = rec.trajectory
@@ -118,17 +106,17 @@ def test_other_layouts_speeds_and_headings_succeed(
         assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
 
 
-def test_paper_a_without_gp_still_avoids_the_obstacle(tmp_path: Path) -> None:
+def test_paper_a_without_gp_still_avoids_the_obstacle(_run) -> None:
     """The nominal model alone (J_t = 1 against 1.35, no f_u) keeps C2 off the obstacle."""
-    spec, rec = _run(tmp_path, None, "paper-a")
+    spec, rec = _run(None, "paper-a")
     tr = rec.trajectory
     ob = spec.obstacles[0]
     assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
     assert not rec.summary["collided"]
 
 
-def test_paper_d_slalom_on_two_wheels_tracking_error_decays(tmp_path: Path, gp_path: Path) -> None:
-    spec, rec = _run(tmp_path, gp_path, "paper-d")
+def test_paper_d_slalom_on_two_wheels_tracking_error_decays(_run, gp_path: Path) -> None:
+    spec, rec = _run(gp_path, "paper-d")
     tr = rec.trajectory
     assert rec.success, rec.summary
     two = tr["two_wheel"].astype(bool)

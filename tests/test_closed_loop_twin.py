@@ -7,36 +7,27 @@ is measured separately (docs/STATUS.md)."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-from scenarios.runner import RunOptions, run_scenario
-from scenarios.spec import load_scenario
 
 pytestmark = pytest.mark.slow
 
 TWIN_SCENARIOS = ["twin-sharp-turn", "twin-ramp", "twin-obstacle", "twin-slalom", "twin-circle"]
 
 
-def _run(tmp_path: Path, name: str, seed: int, *overrides: str, cbf: bool = True):
-    spec = load_scenario(name, list(overrides))
-    opts = RunOptions(
-        plant="twin",
-        seed=seed,
-        out_dir=tmp_path / f"{name}-{seed}-{cbf}",
-        use_cbf=cbf,
-        use_gp=False,
-        plots=False,
-    )
-    return spec, run_scenario(spec, opts)
+@pytest.fixture
+def _run(run_builtin):
+    def run(name: str, seed: int, *overrides: str, cbf: bool = True):
+        return run_builtin(name, *overrides, plant="twin", seed=seed, cbf=cbf)
+
+    return run
 
 
 @pytest.mark.parametrize("seed", [3, 11])
 @pytest.mark.parametrize("name", TWIN_SCENARIOS)
-def test_twin_scenario_succeeds_on_two_wheels(tmp_path: Path, name: str, seed: int) -> None:
-    spec, rec = _run(tmp_path, name, seed)
+def test_twin_scenario_succeeds_on_two_wheels(_run, name: str, seed: int) -> None:
+    spec, rec = _run(name, seed)
     s = rec.summary
     assert s["success"], s
     assert not s["collided"] and not s["rolled_over"]
@@ -53,42 +44,40 @@ def test_twin_scenario_succeeds_on_two_wheels(tmp_path: Path, name: str, seed: i
         assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
 
 
-def test_twin_without_cbf_hits_the_obstacle(tmp_path: Path) -> None:
-    _, rec = _run(tmp_path, "twin-obstacle", 3, cbf=False)
+def test_twin_without_cbf_hits_the_obstacle(_run) -> None:
+    _, rec = _run("twin-obstacle", 3, cbf=False)
     assert rec.summary["collided"] and not rec.success
 
 
-def test_twin_sharp_turn_respects_the_roll_rate_bound(tmp_path: Path) -> None:
+def test_twin_sharp_turn_respects_the_roll_rate_bound(_run) -> None:
     """The roll barriers filter the steering through the whole initiation: the true roll
     rate stays within its bound (plus the sampled-data slack of one control period)."""
-    spec, rec = _run(tmp_path, "twin-sharp-turn", 5)
+    spec, rec = _run("twin-sharp-turn", 5)
     rate_max = math.radians(spec.safety.roll_rate_max_deg_s)
     assert np.abs(rec.trajectory["roll_rate"]).max() <= 1.1 * rate_max
 
 
-def test_twin_circle_calibration_error_drives_a_circle(tmp_path: Path) -> None:
+def test_twin_circle_calibration_error_drives_a_circle(_run) -> None:
     """The paper's experiment: a phi_G error makes the truck balance off-centre, so it turns
     steadily; the nominal twin with no error drives straight. (Randomised twins have their
     own CoM offsets, i.e. their own calibration errors, so this compares nominal twins.)"""
-    _, rec = _run(tmp_path, "twin-circle", 2, "twin.randomize=false")
+    _, rec = _run("twin-circle", 2, "twin.randomize=false")
     tr = rec.trajectory
     late = tr["t"] > 8.0
     curvature = np.abs(tr["yaw_rate"][late] / tr["speed"][late])
     assert np.median(curvature) > 0.2  # a circle of radius below 5 m
-    _, straight = _run(tmp_path, "twin-circle", 2, "twin.randomize=false", "twin.phi_g_error_deg=0")
+    _, straight = _run("twin-circle", 2, "twin.randomize=false", "twin.phi_g_error_deg=0")
     tr0 = straight.trajectory
     late0 = tr0["t"] > 8.0
     assert np.median(np.abs(tr0["yaw_rate"][late0] / tr0["speed"][late0])) < 0.02
 
 
-def test_roll_integral_action_removes_the_steady_roll_offset(tmp_path: Path) -> None:
+def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
     """controller.roll_ki (off by default): with a calibration error the roll law alone
     settles off its BEM target (the nominal drift is wrong there); the integral removes it."""
 
     def offset(ki: float) -> float:
-        _, rec = _run(
-            tmp_path, "twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}"
-        )
+        _, rec = _run("twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}")
         tr = rec.trajectory
         late = tr["t"] > 8.0
         return float(np.median(np.abs(tr["roll_observed"][late] - tr["roll_target"][late])))
