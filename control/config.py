@@ -82,7 +82,7 @@ class ControllerConfig:
     goal_kappa_fraction: float = 1.0
     lookahead_s: float = 2.0  # [s] look-ahead along a line reference
     catch_up_factor: float = 1.4  # line tracking: speed up to this x the line's speed when behind
-    # [m/s^2] slew limit of the speed command: braking a truck on two wheels pitches and
+    # [m/s^2] how fast the speed command may fall: braking a truck on two wheels pitches and
     # rolls it through the tyre forces, which the roll model leaves out (a 4 m/s^2 brake at
     # the handover of a sharp turn took the twin's roll rate from 33 to 70 deg/s).
     speed_cmd_rate_max: float = 1.5

@@ -171,7 +171,7 @@ class SkiStuntController:
         self._roll_e_prev = 0.0
         self._bem_offset = 0.0
         self._phase: Phase = "balance"
-        self._speed_cmd_prev: float | None = None  # [m/s] for the slew limit
+        self._speed_cmd_prev: float | None = None  # [m/s] for the braking limit
         self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
         self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
         self._last_goal_side = 0.0
@@ -368,8 +368,9 @@ class SkiStuntController:
                     if state.roll >= -self.p.phi_g + ini.lift_detect_roll:
                         self._lift_speed_held = v
         prev = self._speed_cmd_prev if self._speed_cmd_prev is not None else state.speed
-        step = self.cfg.speed_cmd_rate_max * self.cfg.dt
-        v = min(max(v, prev - step), prev + step)
+        # Only braking is limited (the reason for the limit); a speed-up before a sharp turn
+        # must not be, or the turn starts slower and the roll filter holds the lift at -35 deg.
+        v = max(v, prev - self.cfg.speed_cmd_rate_max * self.cfg.dt)
         self._speed_cmd_prev = v
         return v
 

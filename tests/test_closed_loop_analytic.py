@@ -71,6 +71,9 @@ def test_paper_c_roll_barriers_hold_roll_and_rate(_run, gp_path: Path) -> None:
     tr = rec.trajectory
     lifted = tr["two_wheel"].astype(bool)
     assert lifted.any()
+    # the initiation completes: the balance law takes over and brings the roll up to the band
+    balanced = tr["phase_balance"].astype(bool)
+    assert balanced.any() and tr["roll"][balanced].max() > math.radians(spec.safety.roll_min_deg)
     roll_max = math.radians(spec.safety.roll_max_deg)
     assert tr["roll"][lifted].max() <= roll_max + math.radians(0.5)
     assert np.abs(tr["roll_rate"]).max() <= math.radians(spec.safety.roll_rate_max_deg_s)
