@@ -13,6 +13,7 @@ from typing import Literal
 CbfGains = Literal["poles", "paper"]
 MarginKind = Literal["none", "paper", "sigma"]
 BemMethod = Literal["newton", "gradient"]
+GpSteerRate = Literal["zero", "measured"]
 MpcBackend = Literal["clarabel", "cvxpy"]
 
 
@@ -40,8 +41,9 @@ class ControllerConfig:
     roll_poles: tuple[float, float] = (8.0, 8.0)  # [1/s]
     roll_rate_pole: float = 8.0  # [1/s] first-order CBF on roll rate
     # The filter's roll-rate bound is shrunk by this fraction: its CBF holds in continuous
-    # time, but the input is held for dt = 20 ms and the rate overshot 50 deg/s by 0.5 %.
-    sampled_rate_margin: float = 0.03
+    # time, but the input is held for dt = 20 ms. With 3 % paper-c's rate still overshot
+    # 50 deg/s by 0.6 % (50.3 deg/s, `skistunt run paper-c`); with 5 % it peaks at 49.3.
+    sampled_rate_margin: float = 0.05
     paper_gamma: tuple[float, float] = (1.0, 1.5)  # (gamma_0 on h, gamma_1 on h_dot)
     roll_max: float = math.radians(10.0)  # [rad] upper roll bound (toward rollover)
     roll_min: float = math.radians(-10.0)  # [rad] lower bound for the two-wheel plan
@@ -49,11 +51,15 @@ class ControllerConfig:
     margin: MarginKind = "sigma"
     margin_probability: float = 0.95  # eta for the "sigma" margin
     margin_time: float = 1.0  # [s] T_m of the "sigma" margin, delta = z sigma T_m^2 / 2
-    # [s] T_m of the roll bound's "sigma" margin. The roll loop corrects
-    # a roll-acceleration error within ~0.3 s, and on the twin the GP's roll sigma
-    # (1-4 rad/s^2, the size of the nominal model's own error) with T_m = 1 s takes more
-    # than the whole +3.5 deg band: 0 turns the roll margin off and keeps the obstacle one.
-    roll_margin_time: float = 1.0
+    # [s] T_m of the roll bound's "sigma" margin, delta = z sigma_roll T_m^2 / 2 [rad]; 0 (the
+    # default) turns it off, the obstacle margin stays. On the twin the GP's roll sigma at
+    # the controller's states is 0.4-0.7 rad/s^2, chatter more than model error, and with
+    # the roll loop's own time (T = sqrt(2 / kp) = 0.24 s, the steady error a / kp of a
+    # constant acceleration error a) that is 1.1-1.9 deg of the +3.5 deg band. Worse, the
+    # margin moves with sigma: a state near the band's edge is suddenly outside it and the
+    # filter steers hard to get back (twin-circle seed 15, observed roll +2 deg from the
+    # calibration error: thrown off two wheels within 2 s). T_m = 1 s took the whole band.
+    roll_margin_time: float = 0.0
     slack_weight: float = 1.0e4  # L1 weight per barrier per step
     # [m] how far the vehicle's body reaches beyond C2 in the ground plane; added to every
     # obstacle's buffer. 0 for the paper's point model; ~0.66 m for the MuJoCo truck (C2 is
@@ -97,6 +103,17 @@ class ControllerConfig:
     use_gp: bool = True
     gp_in_roll_law: bool = True  # use the GP roll mean in the roll law and the roll filter
     gp_input_iterations: int = 0  # fixed-point steps for the GP term's steer dependence (roll law)
+    # The steer rate the GP is queried at. "zero": the quasi-steady residual mu(x, steer, 0).
+    # The roll model (eq 7) has no steer-rate input, but the twin's roll does respond to it
+    # (the yaw-acceleration term, DESIGN 2b, ~0.6 yaw_dd), and a GP that learned it, queried
+    # at the rate the controller has just applied, closes a loop through the steering: a
+    # 20 ms step of u_yaw moves the learned term ~5x as much as the nominal steer term, and
+    # the law's cancellation oscillates (156 deg/s median steer rate on twin-obstacle).
+    # "measured": (steer - steer_prev) / dt, the paper's literal reading.
+    gp_steer_rate: GpSteerRate = "zero"
+    # Use the GP's planar mean (its part normal to the heading) in the MPC prediction and the
+    # nominal law; its sigma feeds the obstacle margin either way.
+    gp_planar: bool = True
     # BEM (DESIGN 2, item 4)
     bem_method: BemMethod = "newton"
     bem_alpha: float = 0.05  # gradient step of the paper's method (in degrees, see bem.py)

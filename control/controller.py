@@ -39,7 +39,12 @@ from control.config import ControllerConfig
 from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
 from control.nominal import balance_roll_closed_form, roll_drift, roll_gain
 from control.params import TruckParams
-from control.pursuit import goal_is_inside_turn, left_pass_is_easier, shorter_turn_side
+from control.pursuit import (
+    goal_is_inside_turn,
+    left_pass_is_easier,
+    shorter_turn_side,
+    turn_miss_distance,
+)
 from control.qp import SOLUTION_STATUSES, make_qp_solver
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_law import SteerCommand, roll_law_yaw_rate, scheduled_gains, steer_for_yaw_rate
@@ -53,6 +58,9 @@ GOAL_SIDE_LEFT_BIAS_M = 0.5
 # tie the two costs cross back and forth as the truck moves, and a plan that alternates
 # between a left loop and "straight, then right" never gets anywhere.
 GOAL_SIDE_HYSTERESIS_M = 2.0
+# A limit turn that passes the goal within this fraction of its tolerance counts as
+# reaching it (the other half is for the roll loop's lag behind the plan).
+GOAL_BRUSH_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -246,8 +254,17 @@ class SkiStuntController:
         if ref.kind == "goal":
             frac = self.cfg.goal_kappa_fraction
             k_left, k_right = max(frac * kappa_left, 1e-6), max(frac * kappa_right, 1e-6)
-            if ahead and abs(kappa_goal) <= (k_left if side > 0 else k_right):
+            k_toward = k_left if side > 0 else k_right
+            if ahead and abs(kappa_goal) <= k_toward:
                 kappa = self.cfg.heading_gain * kappa_goal
+            elif (
+                ahead
+                and turn_miss_distance(px, py, yaw, tx, ty, 1.0 / k_toward, side)
+                <= GOAL_BRUSH_FRACTION * self.cfg.goal_tolerance
+            ):
+                # Just too tight for this side, but the limit turn passes within the goal's
+                # tolerance: take it, rather than loop round on the other side.
+                kappa = side * k_toward
             else:
                 # The asymmetric band makes the far side's loop often the shorter path.
                 side = self._approach_side(px, py, yaw, tx, ty, k_left, k_right)
@@ -515,7 +532,9 @@ class SkiStuntController:
 
         # GP residual at the current state (mean used along the horizon, DESIGN: f_u is
         # position-invariant and changes little over H dt <= 0.3 s).
-        steer_rate = (state.steer - self._steer_prev) / cfg.dt
+        steer_rate = (
+            (state.steer - self._steer_prev) / cfg.dt if cfg.gp_steer_rate == "measured" else 0.0
+        )
         q = ResidualQuery.single(
             state.x_dot,
             state.y_dot,
@@ -551,7 +570,7 @@ class SkiStuntController:
             band = (-lim, lim)
         # BEM band: roll_min <= atan(-v u / g) <= roll_max
         u_lo, u_hi = -p.gravity * math.tan(band[1]) / speed, -p.gravity * math.tan(band[0]) / speed
-        lateral = self._lateral_residual(state, mu)
+        lateral = self._lateral_residual(state, mu) if cfg.gp_planar else np.zeros(2)
         n_vec = np.array([-math.sin(state.yaw), math.cos(state.yaw)])
         floor = self._tie_break(state)
         tie = math.isfinite(floor)
@@ -621,6 +640,10 @@ class SkiStuntController:
         # BEM from the plan (line 6) and its rates along the plan
         steer_plan = self._steer_command(state, float(u_plan[1]), speed, rate_limited=False).steer
         roll_e, bem_it = self._bem(state, float(u_plan[1]), steer_plan)
+        if self._phase == "balance":
+            # The plan's yaw rate keeps the nominal BEM inside the band; the GP's term can push
+            # the equilibrium past its edge. Never aim the roll law outside the safe set.
+            roll_e = min(max(roll_e, band[0]), band[1])
         offset = roll_e - math.atan(-speed * u_plan[1] / p.gravity)
         self._bem_offset = offset
         bem_plan = [math.atan(-speed * u[1] / p.gravity) + offset for u in plan]
@@ -659,7 +682,7 @@ class SkiStuntController:
                         state.roll_rate,
                         st,
                         state.speed,
-                        (st - state.steer) / cfg.dt,
+                        (st - state.steer) / cfg.dt if cfg.gp_steer_rate == "measured" else 0.0,
                     )
                     mu_roll = float(
                         self.residual.predict(qq, variance=False, roll_gradient=False).mean[0, 2]

@@ -70,6 +70,17 @@ def goal_is_inside_turn(
     return math.hypot(gx - cx, gy - cy) < radius
 
 
+def turn_miss_distance(
+    px: float, py: float, yaw: float, gx: float, gy: float, radius: float, side: float
+) -> float:
+    """[m] How far from the goal a turn of ``radius`` to ``side`` passes at its closest:
+    | |g - c| - R | with c the circle's centre. Small when the goal lies just inside the
+    circle: the limit turn then still brushes past it, no loop needed."""
+    cx = px - side * radius * math.sin(yaw)
+    cy = py + side * radius * math.cos(yaw)
+    return abs(math.hypot(gx - cx, gy - cy) - radius)
+
+
 def shorter_turn_side(
     px: float,
     py: float,

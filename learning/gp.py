@@ -206,6 +206,15 @@ class ResidualGP:
         """n2 in target units^2, (3,)."""
         return self.noise_variance * self.y_scale**2
 
+    def hyperparameters(self) -> Hyperparameters:
+        """This model's kernel in physical units (to refit on more data, ``fixed=``)."""
+        return Hyperparameters(
+            tuple(self.feature_names),
+            self.length_scales_physical(),
+            self.signal_variance_physical(),
+            self.noise_variance_physical(),
+        )
+
 
 @dataclass(frozen=True)
 class OutputReport:
@@ -331,20 +340,55 @@ def evaluate(model: ResidualGP, features: np.ndarray, targets: np.ndarray) -> He
     )
 
 
-def _fit_one(Z: np.ndarray, t: np.ndarray, cfg: GPConfig, o: int, caught: list[str]) -> Any:
-    """One sklearn GP on standardised inputs Z (N, d) and targets t (N,)."""
+@dataclass(frozen=True, eq=False)
+class Hyperparameters:
+    """Kernel hyperparameters in PHYSICAL units, to refit on other data without optimising:
+    ``length_scales`` (3, d) [feature units], ``signal_variance`` and ``noise_variance``
+    (3,) [target units^2]. ``ResidualGP.hyperparameters()`` gives a fitted model's."""
+
+    feature_names: tuple[str, ...]
+    length_scales: np.ndarray
+    signal_variance: np.ndarray
+    noise_variance: np.ndarray
+
+    def standardised(self, x_scale: np.ndarray, y_scale: np.ndarray) -> Hyperparameters:
+        """The same kernel in the units of data scaled by ``x_scale`` (d,), ``y_scale`` (3,)."""
+        return Hyperparameters(
+            self.feature_names,
+            self.length_scales / x_scale[None, :],
+            self.signal_variance / y_scale**2,
+            self.noise_variance / y_scale**2,
+        )
+
+
+def _fit_one(
+    Z: np.ndarray,
+    t: np.ndarray,
+    cfg: GPConfig,
+    o: int,
+    caught: list[str],
+    fixed: Hyperparameters | None = None,
+) -> Any:
+    """One sklearn GP on standardised inputs Z (N, d) and targets t (N,); with ``fixed``
+    (standardised units) the kernel is conditioned on the data without optimisation."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
     d = Z.shape[1]
-    kernel = ConstantKernel(cfg.signal_variance_init, cfg.signal_variance_bounds) * RBF(
-        np.full(d, cfg.length_scale_init), cfg.length_scale_bounds
-    ) + WhiteKernel(cfg.noise_variance_init, cfg.noise_variance_bounds)
+    if fixed is None:
+        kernel = ConstantKernel(cfg.signal_variance_init, cfg.signal_variance_bounds) * RBF(
+            np.full(d, cfg.length_scale_init), cfg.length_scale_bounds
+        ) + WhiteKernel(cfg.noise_variance_init, cfg.noise_variance_bounds)
+    else:
+        kernel = ConstantKernel(float(fixed.signal_variance[o]), "fixed") * RBF(
+            fixed.length_scales[o], "fixed"
+        ) + WhiteKernel(float(fixed.noise_variance[o]), "fixed")
     gpr = GaussianProcessRegressor(
         kernel=kernel,
         alpha=cfg.jitter,
-        n_restarts_optimizer=cfg.n_restarts_optimizer,
+        optimizer=None if fixed is not None else "fmin_l_bfgs_b",
+        n_restarts_optimizer=0 if fixed is not None else cfg.n_restarts_optimizer,
         normalize_y=False,  # standardised by the caller, scalers kept in the model
         random_state=cfg.seed + o,
     )
@@ -369,12 +413,18 @@ def fit_residual_gp(
     model_hash: str = "",
     source: str = "",
     nominal_params: dict[str, float] | None = None,
+    fixed: Hyperparameters | None = None,
 ) -> FitResult:
     """Fit one GP per output on ``features`` (N, d) -> residual ``targets`` (N, 3).
 
     If ``validation`` = (features (M, d), targets (M, 3)) is None and
     ``config.holdout_fraction`` > 0, a random held-out part is split off first. The training
     part is then capped at ``config.max_points`` (random subset). Returns :class:`FitResult`.
+
+    ``fixed``: keep these hyperparameters (physical units; e.g. another model's) and only
+    condition on the data. Used for data aggregation: closed-loop data tie roll to steer
+    (the controller sets one from the other), so their marginal likelihood cannot separate
+    the two and picks short length scales and no noise; the excitation data's kernel can.
     """
     import sklearn
     from threadpoolctl import threadpool_limits
@@ -425,7 +475,12 @@ def fit_residual_gp(
     )
     t0 = time.perf_counter()
     with limits:
-        regressors = [_fit_one(Z, T[:, o], cfg, o, caught) for o in range(3)]
+        if fixed is not None and tuple(fixed.feature_names) != fs.columns:
+            raise ValueError(
+                f"fixed hyperparameters are for features {fixed.feature_names}, not {fs.columns}"
+            )
+        fixed_std = None if fixed is None else fixed.standardised(x_scale, y_scale)
+        regressors = [_fit_one(Z, T[:, o], cfg, o, caught, fixed_std) for o in range(3)]
     fit_time = time.perf_counter() - t0
 
     def params_of(gpr: Any) -> tuple[float, np.ndarray, float]:
@@ -504,6 +559,7 @@ def fit_dataset(
     validation: ResidualDataset | None = None,
     *,
     drop_training_wheel: bool = True,
+    fixed: Hyperparameters | None = None,
 ) -> FitResult:
     """:func:`fit_residual_gp` on a :class:`ResidualDataset` (provenance copied into the
     model's metadata). Training-wheel samples are dropped by default: the outrigger's
@@ -528,6 +584,7 @@ def fit_dataset(
         model_hash=ds.model_hash,
         source=ds.source,
         nominal_params=ds.params_dict(),
+        fixed=fixed,
     )
 
 

@@ -134,10 +134,21 @@ def _collect(argv: list[str]) -> int:
     ap.add_argument("--stride", type=_positive_int, default=None, metavar="K",
                     help="one sample every K control periods")  # fmt: skip
     ap.add_argument("--episode-s", type=float, default=None, metavar="T")
+    ap.add_argument("--policy", default=None, metavar="SCENARIO[,SCENARIO...]",
+                    help="on-policy data: sample along closed-loop runs of these scenarios "
+                    "(scenarios.onpolicy) instead of excitation")  # fmt: skip
+    ap.add_argument("--runs", type=_positive_int, default=4, metavar="N",
+                    help="with --policy: seeds SEED .. SEED+N-1 of each scenario")  # fmt: skip
+    ap.add_argument("--gp", default=None, metavar="MODEL.npz",
+                    help="with --policy: the controller uses this GP (default: none)")  # fmt: skip
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--out", required=True, metavar="FILE.npz")
     args = ap.parse_args(argv)
     out = _out_path(args.out)
+    if args.policy is not None:
+        return _collect_on_policy(args, argv, out)
+    if args.gp is not None:
+        raise UsageError("--gp needs --policy (excitation runs use no controller)")
     if args.samples > 1_000_000:
         raise UsageError(f"--samples {args.samples}: at most 1000000")
     if args.randomize and args.plant == "analytic":
@@ -189,6 +200,75 @@ def _collect(argv: list[str]) -> int:
     return EXIT_OK
 
 
+def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> int:
+    """``collect --policy``: samples along closed-loop scenario runs -> data set (.npz)."""
+    from dataclasses import asdict
+
+    from learning.dataset import make_dataset
+    from learning.io import save_dataset
+    from scenarios.excitation import model_file_hash, nominal_params_for
+    from scenarios.onpolicy import collect_on_policy
+    from scenarios.spec import load_scenario
+
+    names = [n.strip() for n in args.policy.split(",") if n.strip()]
+    if not names:
+        raise UsageError("--policy: give at least one scenario name or file")
+    for n in names:  # bad names fail here, before any run
+        load_scenario(n)
+    gp = None if args.gp is None else Path(args.gp)
+    if gp is not None and not gp.is_file():
+        raise UsageError(f"--gp {gp}: no such file")
+    if args.randomize or args.episode_s is not None:
+        raise UsageError(
+            "--randomize / --episode-s are for excitation; a scenario's [twin] section sets randomisation"
+        )
+    seeds = [args.seed + i for i in range(args.runs)]
+    t0 = time.perf_counter()
+
+    def report(log: Any) -> None:
+        if not args.quiet:
+            print(f"  {log.scenario} seed {log.seed}: {log.samples} samples ({log.outcome})",
+                  file=sys.stderr, flush=True)  # fmt: skip
+
+    samples, logs = collect_on_policy(
+        names, seeds, plant=args.plant, use_gp=gp is not None, gp_path=gp,
+        stride=args.stride or 4, on_run=report,
+    )  # fmt: skip
+    if len(samples) > args.samples:  # an even random subset, in time order
+        keep = np.sort(
+            np.random.default_rng(args.seed).choice(len(samples), args.samples, replace=False)
+        )
+        samples = samples.select(keep)
+    wall = time.perf_counter() - t0
+    info = {
+        "plant": args.plant,
+        "policy": names,
+        "seeds": seeds,
+        "gp": None if gp is None else gp.name,
+        "stride": args.stride or 4,
+        "command": _command_line("collect", argv),
+        "wall_s": round(wall, 3),
+        "runs": [asdict(lg) for lg in logs],
+    }
+    ds = make_dataset(
+        samples,
+        nominal_params_for(args.plant),
+        feature_set=args.features,
+        nominal_variant=args.nominal,
+        seeds=tuple(seeds),
+        model_hash=model_file_hash() if args.plant == "twin" else "analytic-paper",
+        source=f"scenarios.onpolicy on the {args.plant} plant: {', '.join(names)}",
+        info=info,
+    )
+    save_dataset(out, ds)
+    ok = sum(lg.success for lg in logs)
+    print(f"{len(ds)} samples from {len(logs)} runs ({ok} successful) in {wall:.1f} s -> {out}")
+    rms = np.sqrt(np.mean(ds.targets**2, axis=0))
+    for name, r in zip(ds.target_names, rms, strict=True):
+        print(f"  {name:8s} rms residual {r:8.4f}")
+    return EXIT_OK
+
+
 # --------------------------------------------------------------------------- train
 def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any = None) -> Any:
     """Re-featurise / re-target a data set from its raw columns if asked."""
@@ -197,6 +277,48 @@ def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any 
     if feature_set is not None and feature_set != ds.feature_set.name:
         ds = ds.with_feature_set(feature_set)
     return ds
+
+
+def _pooled(paths: list[Path], feature_set: str | None, variant: str | None) -> Any:
+    """One data set from several files: each re-targeted to the first file's nominal model
+    (or ``variant``) and re-featurised to its feature set (or ``feature_set``), the samples
+    stacked; ``info["commands"]`` keeps every file's collect command (the reproduce line)."""
+    from learning.dataset import make_dataset
+    from learning.io import load_dataset
+    from learning.samples import Samples
+
+    first = _prepare(load_dataset(paths[0]), feature_set, variant)
+    if len(paths) == 1:
+        return first
+    parts = [first]
+    for p in paths[1:]:
+        ds = load_dataset(p)
+        if ds.model_hash != first.model_hash:
+            raise UsageError(
+                f"{p}: plant model {ds.model_hash[:19]} differs from {paths[0]}'s "
+                f"{first.model_hash[:19]} (pool data of one plant)"
+            )
+        parts.append(
+            _prepare(ds, first.feature_set.name, first.nominal_variant, first.nominal_params)
+        )
+    info = {
+        "pooled_from": [p.name for p in paths],
+        "commands": [d.info.get("command", "") for d in parts],
+        "plant": first.info.get("plant", ""),
+        "parts": [d.info for d in parts],
+    }
+    seeds = tuple(s for d in parts for s in d.seeds)
+    pooled = make_dataset(
+        Samples.concatenate([d.samples for d in parts]),
+        first.nominal_params,
+        feature_set=first.feature_set,
+        nominal_variant=first.nominal_variant,
+        seeds=seeds,
+        model_hash=first.model_hash,
+        source=" + ".join(d.source for d in parts),
+        info=info,
+    )
+    return pooled
 
 
 def _usable(ds: Any, keep_tw: bool, path: Path, minimum: int) -> Any:
@@ -217,7 +339,9 @@ def _train(argv: list[str]) -> int:
     from learning.residuals import NOMINAL_VARIANTS
 
     ap = _Parser(prog=f"{PROG} train", description="fit the GP residual model")
-    ap.add_argument("data", metavar="DATA.npz")
+    ap.add_argument("data", nargs="+", metavar="DATA.npz",
+                    help="one or more data sets, pooled (re-targeted to the first one's "
+                    "nominal model and feature set)")  # fmt: skip
     ap.add_argument("--out", required=True, metavar="MODEL.npz")
     ap.add_argument("--features", choices=tuple(FEATURE_SETS), default=None,
                     help="default: the data file's")  # fmt: skip
@@ -230,16 +354,21 @@ def _train(argv: list[str]) -> int:
     ap.add_argument("--store-factors", action="store_true",
                     help="store the Cholesky factors (O(N^2) file) instead of rebuilding them")  # fmt: skip
     ap.add_argument("--keep-training-wheel", action="store_true")
+    ap.add_argument("--hyperparameters-from", default=None, metavar="MODEL.npz",
+                    help="keep this model's kernel (no optimisation), only condition on DATA")  # fmt: skip
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     out = _out_path(args.out)
-    data_path = Path(args.data)
-    ds = _usable(
-        _prepare(load_dataset(data_path), args.features, args.nominal),
-        args.keep_training_wheel,
-        data_path,
-        3,
-    )
+    fixed = None
+    if args.hyperparameters_from is not None:
+        from learning.io import load_model
+
+        source_model = load_model(Path(args.hyperparameters_from))
+        fixed = source_model.hyperparameters()
+    data_paths = [Path(d) for d in args.data]
+    ds = _pooled(data_paths, args.features, args.nominal)
+    data_path = data_paths[0]
+    ds = _usable(ds, args.keep_training_wheel, data_path, 3)
     val = None
     if args.holdout is not None:
         hp = Path(args.holdout)
@@ -252,17 +381,34 @@ def _train(argv: list[str]) -> int:
         print(f"fitting 3 GPs on {n_fit} points ({ds.feature_set.name} features, "
               f"{ds.nominal_variant} nominal) ...", file=sys.stderr, flush=True)  # fmt: skip
     cfg = GPConfig(max_points=args.max_samples, seed=args.seed)
-    fit = fit_dataset(ds, cfg, validation=val, drop_training_wheel=not args.keep_training_wheel)
+    if fixed is not None and tuple(fixed.feature_names) != ds.feature_set.columns:
+        raise UsageError(
+            f"--hyperparameters-from {args.hyperparameters_from}: its features "
+            f"{list(fixed.feature_names)} differ from the data's {list(ds.feature_set.columns)} "
+            "(pass --features)"
+        )
+    fit = fit_dataset(
+        ds, cfg, validation=val, drop_training_wheel=not args.keep_training_wheel, fixed=fixed
+    )
+    commands = ds.info.get("commands") or [ds.info.get("command", "")]
     extra = {
         "command": _command_line("train", argv),
-        "data_file": data_path.name,
-        "data_file_sha256": file_digest(data_path),
-        "data_command": ds.info.get("command", ""),
+        "data_file": " ".join(p.name for p in data_paths),
+        "data_file_sha256": " ".join(file_digest(p) for p in data_paths),
+        "data_command": " && ".join(c for c in commands if c),
         "holdout_file": None if args.holdout is None else Path(args.holdout).name,
         "plant": ds.info.get("plant", ""),
     }
-    if extra["data_command"]:
-        extra["reproduce"] = f"{extra['data_command']} && {extra['command']}"
+    steps: list[str] = []
+    if fixed is not None:  # the kernel's own model first: it has to exist before this fit
+        extra["hyperparameters_from"] = Path(args.hyperparameters_from).name
+        extra["hyperparameters_from_sha256"] = file_digest(Path(args.hyperparameters_from))
+        steps += str(source_model.metadata.extra.get("reproduce", "")).split(" && ")
+    steps += [c for c in commands if c]
+    if steps and any(steps):
+        steps.append(extra["command"])
+        # each step once, in order (the kernel's model and this fit share the excitation data)
+        extra["reproduce"] = " && ".join(dict.fromkeys(c for c in steps if c))
     model = replace(fit.model, metadata=replace(fit.model.metadata, extra=extra))
     save_model(out, model, store_factors=args.store_factors)
     report = {

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -168,13 +169,22 @@ def _columns(rows: list[dict[str, float]]) -> dict[str, np.ndarray]:
     return out
 
 
-def run_scenario(spec: ScenarioSpec, options: RunOptions) -> RunRecord:
-    """Run one scenario; always writes summary.json, trajectory and events into out_dir."""
+def run_scenario(
+    spec: ScenarioSpec,
+    options: RunOptions,
+    wrap_plant: Callable[[Plant], Plant] | None = None,
+) -> RunRecord:
+    """Run one scenario; always writes summary.json, trajectory and events into out_dir.
+
+    ``wrap_plant``: applied to the plant before the run (e.g. ``scenarios.onpolicy``'s
+    sampling wrapper, which takes residual data along the closed loop)."""
     out_dir = Path(options.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     use_gp = options.use_gp
     cfg = controller_config(spec, use_cbf=options.use_cbf, use_gp=use_gp)
     plant = make_plant(spec, options.plant)
+    if wrap_plant is not None:
+        plant = wrap_plant(plant)
     residual = load_residual(options.plant, options)
     state = plant.reset(start_pose(spec), seed=options.seed)
     # The barriers act on the point C2; a plant with a body (the twin) reports how far it

@@ -1,8 +1,8 @@
 """Closed-loop properties of the built-in twin scenarios on the MuJoCo truck (issue 5).
 
-Each scenario runs on two randomised seeds here (the 20-seed table is a CLI sweep:
-``skistunt sweep twin-obstacle --seeds 20 --jobs 2``). Without the GP: the shipped twin GP
-is measured separately (docs/STATUS.md)."""
+Each scenario runs on two randomised seeds here, with the full controller (the shipped twin
+GP included); the 20-seed table is a CLI sweep: ``skistunt sweep twin-obstacle --seeds 20
+--jobs 2 [--no-gp | --no-cbf]`` (docs/STATUS.md)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,8 @@ import math
 import numpy as np
 import pytest
 
+from scenarios.gp_adapter import default_gp_path
+
 pytestmark = pytest.mark.slow
 
 TWIN_SCENARIOS = ["twin-sharp-turn", "twin-ramp", "twin-obstacle", "twin-slalom", "twin-circle"]
@@ -18,8 +20,9 @@ TWIN_SCENARIOS = ["twin-sharp-turn", "twin-ramp", "twin-obstacle", "twin-slalom"
 
 @pytest.fixture
 def _run(run_builtin):
-    def run(name: str, seed: int, *overrides: str, cbf: bool = True):
-        return run_builtin(name, *overrides, plant="twin", seed=seed, cbf=cbf)
+    def run(name: str, seed: int, *overrides: str, cbf: bool = True, gp: bool = False):
+        path = default_gp_path("twin") if gp else None
+        return run_builtin(name, *overrides, plant="twin", seed=seed, cbf=cbf, gp=path)
 
     return run
 
@@ -27,8 +30,9 @@ def _run(run_builtin):
 @pytest.mark.parametrize("seed", [3, 11])
 @pytest.mark.parametrize("name", TWIN_SCENARIOS)
 def test_twin_scenario_succeeds_on_two_wheels(_run, name: str, seed: int) -> None:
-    spec, rec = _run(name, seed)
+    spec, rec = _run(name, seed, gp=True)
     s = rec.summary
+    assert s["gp_model"].startswith("gp:default-gp-twin.npz")
     assert s["success"], s
     assert not s["collided"] and not s["rolled_over"]
     assert s["two_wheel_s"] >= max(5.0, spec.success.min_two_wheel_s)
@@ -42,6 +46,24 @@ def test_twin_scenario_succeeds_on_two_wheels(_run, name: str, seed: int) -> Non
     assert up[first:].all()
     for ob in spec.obstacles:
         assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
+
+
+def test_twin_gp_does_not_close_a_loop_through_the_steering(_run) -> None:
+    """The GP learned the roll response to the steer RATE; queried at the rate the law has
+    just applied, it fed the steering back on itself (156 deg/s median steer rate on
+    twin-obstacle). Queried quasi-steady (the default), the steering stays as calm as
+    without the GP, and the planned roll keeps within the band."""
+    spec, with_gp = _run("twin-obstacle", 4, gp=True)
+    _, without = _run("twin-obstacle", 4)
+
+    def steer_rate(rec) -> float:
+        tr = rec.trajectory
+        return float(np.median(np.abs(np.diff(tr["steer"]) / np.diff(tr["t"]))))
+
+    assert steer_rate(with_gp) < max(3.0 * steer_rate(without), math.radians(10.0))
+    tr = with_gp.trajectory
+    assert np.all(tr["roll_target"] <= math.radians(spec.safety.roll_max_deg) + 1e-9)
+    assert np.all(tr["gp_sigma_roll"] > 0)  # the GP was really queried
 
 
 def test_twin_without_cbf_hits_the_obstacle(_run) -> None:

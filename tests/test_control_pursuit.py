@@ -53,3 +53,22 @@ def test_tight_left_loop_beats_a_wide_right_turn_that_holds_the_goal() -> None:
 
 def test_dead_behind_ties_go_left() -> None:
     assert shorter_turn_side(0, 0, 0, -6, 0, 2.0, 2.0, prefer_left_by=0.5) == 1.0
+
+
+def test_turn_miss_distance_is_how_close_the_limit_turn_passes() -> None:
+    from control.pursuit import turn_miss_distance
+
+    # right turn (side -1) of radius 10 from the origin heading +x: centre (0, -10)
+    r = 10.0
+    # a goal on the circle is hit exactly; one 0.3 m inside or outside is missed by 0.3
+    ang = 0.4
+    on = (r * math.sin(ang), -r + r * math.cos(ang))
+    assert turn_miss_distance(0, 0, 0, *on, r, -1.0) == pytest.approx(0.0, abs=1e-12)
+    inside = (on[0] * (r - 0.3) / r, -r + (on[1] + r) * (r - 0.3) / r)
+    assert turn_miss_distance(0, 0, 0, *inside, r, -1.0) == pytest.approx(0.3, abs=1e-9)
+    # a sampled check: the closest point of the circle is that far from the goal
+    gx, gy = 3.0, -0.7
+    th = np.linspace(0, 2 * math.pi, 20001)
+    circle = np.column_stack([r * np.sin(th), -r + r * np.cos(th)])
+    best = np.min(np.hypot(circle[:, 0] - gx, circle[:, 1] - gy))
+    assert turn_miss_distance(0, 0, 0, gx, gy, r, -1.0) == pytest.approx(best, abs=2e-5)

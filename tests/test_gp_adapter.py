@@ -95,7 +95,7 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     model = load_model(path)
     assert model.feature_set == "causal" and model.nominal_variant == "simplified"
     assert model.metadata.extra["reproduce"].startswith("skistunt collect --plant twin")
-    assert 500 <= model.n_train <= 1500
+    assert 500 <= model.n_train <= 2500
 
     gp = residual_for_plant("twin", None)
     assert not gp.rebase  # trained against the twin controller's own nominal model
@@ -131,7 +131,7 @@ def test_documented_command_regenerates_the_twin_gp(tmp_path: Path) -> None:
     from scenarios.gp_adapter import default_gp_path
 
     shipped = load_model(default_gp_path("twin"))
-    small = {"--samples": "120", "--max-samples": "80"}
+    small = {"--samples": "120", "--max-samples": "80", "--runs": "1"}
     for part in shipped.metadata.extra["reproduce"].split("&&"):
         argv = shlex.split(part)[1:]
         for i, a in enumerate(argv[:-1]):

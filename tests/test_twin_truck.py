@@ -219,6 +219,30 @@ def test_same_seed_same_run_bit_for_bit() -> None:
     assert not np.array_equal(a, c)
 
 
+def test_sensor_noise_depends_on_time_not_on_how_the_run_is_stepped() -> None:
+    """Observations at the same instants agree whether each 20 ms period is one advance
+    or two (the on-policy sampler steps in halves): noise is keyed by (seed, step)."""
+
+    def observations(halves: bool) -> np.ndarray:
+        tw = TruckTwin(TwinConfig(sensor_noise=1.0))
+        law = SimpleRollLaw()
+        s = tw.reset(StartPose(mode="two-wheel", speed=3.0), seed=11)
+        out = []
+        for _ in range(50):
+            tw.apply(law.command(s, 3.0))
+            if halves:
+                tw.advance(0.01)
+                s = tw.advance(0.01)
+            else:
+                s = tw.advance(0.02)
+            out.append(s.as_array())
+        return np.array(out)
+
+    one, two = observations(False), observations(True)
+    assert np.array_equal(one, two)
+    assert np.std(np.diff(one[:, 4])) > 0  # the noise is on
+
+
 def test_collision_with_an_obstacle_is_flagged() -> None:
     tw = TruckTwin(TwinConfig(), obstacles=[Obstacle(x=2.0, y=0.1, radius=0.3)])
     tw.reset(StartPose(mode="four-wheel", speed=2.0))

@@ -249,7 +249,7 @@ class TruckTwin:
         self.wheelbase = float(np.linalg.norm(c1 - c2))
         self._c2_body = c2.copy()
         self._sample = rnd.RandomSample()
-        self._noise_rng = np.random.default_rng(0)
+        self._noise_key = 0
         self._pending: deque[tuple[float, Command]] = deque()
         self._command = Command(0.0, 0.0)
         self._history: deque[TruckState] = deque(maxlen=self.config.history)
@@ -274,11 +274,12 @@ class TruckTwin:
         self._check_start(start)
         m, d, ids = self.model, self.data, self.ids
         seq = np.random.SeedSequence(int(seed))
-        rand_rng, noise_rng = (np.random.default_rng(s) for s in seq.spawn(2))
+        rand_seq, noise_seq = seq.spawn(2)
+        rand_rng = np.random.default_rng(rand_seq)
         self._sample = (
             rnd.draw(rand_rng, self.config.ranges) if self.config.randomize else rnd.RandomSample()
         )
-        self._noise_rng = noise_rng
+        self._noise_key = int(noise_seq.generate_state(1)[0])
         rnd.apply(m, d, self.nominal, self._sample, mass_scale=self.config.mass_scale,
                   friction=self.config.friction)  # fmt: skip
         mujoco.mj_resetData(m, d)
@@ -491,8 +492,12 @@ class TruckTwin:
         scale = self.config.sensor_noise * self._sample.noise_scale
         if scale <= 0:
             return s
+        # The noise is a function of (seed, physics step), not of how many observations were
+        # taken: a run stepped in half periods (scenarios.onpolicy) sees the same noise.
+        step = round(s.t / self.model.opt.timestep)
+        rng = np.random.default_rng([self._noise_key, step])
         a = s.as_array()
-        a[1:] = a[1:] + scale * NOISE_STD * self._noise_rng.standard_normal(NOISE_STD.size)
+        a[1:] = a[1:] + scale * NOISE_STD * rng.standard_normal(NOISE_STD.size)
         a[3] = _wrap(a[3])
         return TruckState(*(float(v) for v in a))
 

@@ -1,0 +1,171 @@
+"""On-policy residual data: samples taken along closed-loop runs of scenarios.
+
+Excitation data (``scenarios.excitation``) come from a roll law with dither and yaw kicks:
+steer rates of several rad/s, roll references jumping between levels. The controller's own
+closed loop lives elsewhere (steer rates of a few deg/s, long steady turns at the edge of
+the roll band, initiations and handovers), and a GP fitted only on excitation data
+extrapolates there (DESIGN 2 item 5, ``docs/STATUS.md``). Sampling the states the
+controller actually visits, and refitting on them together with excitation data, is the
+standard cure (data aggregation, as in DAgger: run the current controller, add its states).
+
+``SamplingPlant`` wraps any ``twin.interface.Plant``. Every ``advance(dt)`` of the runner
+is stepped through physics step by physics step, so one sample per control period is taken
+exactly as the excitation takes them: from the true states s(t - h), s(t), s(t + h) with
+2h = dt (the whole control period), central differences for the accelerations, the steer
+rate and dv/dt (``scenarios.excitation._sample_row``). The period is advanced in two
+halves, which leaves the run unchanged (see ``SamplingPlant.advance``). Samples are kept
+only on two wheels without a collision (at the three states), every ``stride``-th period;
+those where the training wheel touched at one of the three states are kept but flagged.
+(The excitation checks the training wheel at every physics step; stepping the run that
+finely would change it.)
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learning.samples import Samples
+from scenarios.excitation import _sample_row, _timestep
+from twin.interface import Command, Plant, TruckState
+
+
+class SamplingPlant:
+    """A ``Plant`` that behaves as the wrapped one and keeps residual samples.
+
+    ``rows`` (list of ``RAW_COLUMNS`` rows) and ``training_wheel`` (list of bool) grow by
+    at most one sample per ``advance``. All other attributes are the wrapped plant's.
+    """
+
+    def __init__(self, plant: Plant, stride: int = 1) -> None:
+        if stride < 1:
+            raise ValueError(f"stride must be >= 1, got {stride}")
+        self._plant = plant
+        self.stride = stride
+        self.rows: list[list[float]] = []
+        self.training_wheel: list[bool] = []
+        self._cmd = Command(speed=0.0, steer=0.0)
+        self._period = 0
+        self._dt_phys = _timestep(plant)
+
+    def __getattr__(self, name: str) -> Any:  # everything not sampled is the plant's own
+        return getattr(self._plant, name)
+
+    def reset(self, start: Any, seed: int = 0) -> TruckState:
+        self._period = 0
+        return self._plant.reset(start, seed=seed)
+
+    def apply(self, command: Command) -> None:
+        self._cmd = command
+        self._plant.apply(command)
+
+    def advance(self, dt: float) -> TruckState:
+        plant = self._plant
+        self._period += 1
+        n = round(dt / self._dt_phys)
+        if n < 2 or n % 2 or abs(n * self._dt_phys - dt) > 1e-9 or self._period % self.stride:
+            return plant.advance(dt)
+        # Two half periods. With the twin's 2 ms step and 20 ms period each half is one of
+        # its 5-step drive-refresh chunks, so the run is the one an unwrapped plant gives
+        # (and its sensor noise is keyed by time, not by the number of advances).
+        sa, f0 = plant.true_state(), plant.flags()
+        plant.advance(0.5 * dt)
+        sc, f1 = plant.true_state(), plant.flags()
+        obs = plant.advance(0.5 * dt)
+        sb, f2 = plant.true_state(), plant.flags()
+        flags = (f0, f1, f2)
+        if all(f.two_wheel and not f.collided and not f.rolled_over for f in flags):
+            row = _sample_row(sa, sc, sb, self._cmd)
+            if all(math.isfinite(v) for v in row):
+                self.rows.append(row)
+                self.training_wheel.append(any(f.training_wheel for f in flags))
+        return obs
+
+    def samples(self) -> Samples | None:
+        """The samples so far (None if there are none)."""
+        if not self.rows:
+            return None
+        return Samples(np.array(self.rows, dtype=np.float64), np.array(self.training_wheel))
+
+
+@dataclass(frozen=True)
+class PolicyRunLog:
+    """What one closed-loop run gave (JSON-ready via ``dataclasses.asdict``)."""
+
+    scenario: str
+    seed: int
+    samples: int
+    training_wheel_samples: int
+    success: bool
+    outcome: str  # "success", or the failed criteria ("collided", "rolled_over", ...)
+
+
+def _outcome(summary: dict[str, Any]) -> str:
+    if summary.get("success"):
+        return "success"
+    bad = [
+        k for k in ("collided", "rolled_over", "roll_max_exceeded", "interrupted") if summary.get(k)
+    ]
+    for k in ("reached_goal", "tracked_reference", "two_wheel_ok"):
+        if summary.get(k) is False:
+            bad.append(f"not {k}")
+    return ", ".join(bad) or "failed"
+
+
+def collect_on_policy(
+    scenarios: Sequence[str],
+    seeds: Sequence[int],
+    *,
+    plant: str = "twin",
+    use_gp: bool = False,
+    gp_path: Path | None = None,
+    stride: int = 4,
+    overrides: Sequence[str] = (),
+    on_run: Callable[[PolicyRunLog], None] | None = None,
+) -> tuple[Samples, list[PolicyRunLog]]:
+    """Run every scenario of ``scenarios`` (built-in names or files) with every seed and
+    return the pooled samples and one log per run. ``use_gp`` / ``gp_path``: the
+    controller that drives (no GP by default: the first round of data aggregation)."""
+    from scenarios.runner import RunOptions, run_scenario
+    from scenarios.spec import load_scenario
+
+    parts: list[Samples] = []
+    logs: list[PolicyRunLog] = []
+    for name in scenarios:
+        spec = load_scenario(name, overrides)
+        for seed in seeds:
+            wrapped: list[SamplingPlant] = []
+
+            def wrap(p: Plant, into: list[SamplingPlant] = wrapped) -> Plant:
+                into.append(SamplingPlant(p, stride=stride))
+                return into[-1]  # type: ignore[return-value]
+
+            with tempfile.TemporaryDirectory(prefix="skistunt-onpolicy-") as tmp:
+                opts = RunOptions(
+                    plant=plant, seed=int(seed), out_dir=Path(tmp), rerun="off",
+                    use_gp=use_gp, gp_path=gp_path, plots=False,
+                )  # fmt: skip
+                rec = run_scenario(spec, opts, wrap_plant=wrap)
+            s = wrapped[0].samples()
+            if s is not None:
+                parts.append(s)
+            log = PolicyRunLog(
+                scenario=spec.name,
+                seed=int(seed),
+                samples=0 if s is None else len(s),
+                training_wheel_samples=0 if s is None else int(s.training_wheel.sum()),
+                success=rec.success,
+                outcome=_outcome(rec.summary),
+            )
+            logs.append(log)
+            if on_run is not None:
+                on_run(log)
+    if not parts:
+        raise RuntimeError("no samples on two wheels in any run")
+    return Samples.concatenate(parts), logs

@@ -1,0 +1,83 @@
+"""How the controller queries a learned residual: the steer rate it asks at and whether
+the planar mean enters the plan (``ControllerConfig.gp_steer_rate``, ``gp_planar``)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from control.config import ControllerConfig
+from control.controller import Reference, SkiStuntController
+from control.params import TruckParams
+from control.residual import ResidualPrediction, ResidualQuery
+from twin.interface import TruckState
+
+
+class RecordingResidual:
+    """A residual model that returns a fixed mean and remembers every query."""
+
+    name = "recording"
+
+    def __init__(self, mean: tuple[float, float, float]) -> None:
+        self.mean = np.array(mean)
+        self.queries: list[ResidualQuery] = []
+
+    def predict(
+        self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
+    ) -> ResidualPrediction:
+        self.queries.append(query)
+        n = len(query)
+        z = np.zeros((n, 3))
+        return ResidualPrediction(np.tile(self.mean, (n, 1)), z + 1e-4, z.copy())
+
+
+def _state(t: float, steer: float) -> TruckState:
+    v = 2.5
+    return TruckState(
+        t=t, x=v * t, y=0.0, yaw=0.0, roll=0.01, roll_rate=0.0, speed=v, steer=steer,
+        yaw_rate=0.0, x_dot=v, y_dot=0.0,
+    )  # fmt: skip
+
+
+def _controller(cfg: ControllerConfig, residual: RecordingResidual) -> SkiStuntController:
+    ctl = SkiStuntController(TruckParams.paper_table1(), cfg, (), residual)
+    ctl.reset(_state(0.0, 0.0))
+    return ctl
+
+
+REF = Reference(kind="goal", speed=2.5, goal=(40.0, 5.0))
+
+
+def test_default_query_is_quasi_steady_steer_rate_zero() -> None:
+    res = RecordingResidual((0.0, 0.0, 0.3))
+    ctl = _controller(ControllerConfig(gp_input_iterations=2), res)
+    for k, steer in enumerate((0.0, 0.05, -0.04)):  # the applied steer jumps every cycle
+        ctl.step(_state(0.02 * k, steer), REF)
+    assert res.queries
+    assert all(np.all(q.steer_rate == 0.0) for q in res.queries)
+
+
+def test_measured_query_uses_the_applied_steer_change() -> None:
+    res = RecordingResidual((0.0, 0.0, 0.3))
+    ctl = _controller(ControllerConfig(gp_steer_rate="measured"), res)
+    ctl.step(_state(0.0, 0.0), REF)
+    res.queries.clear()
+    ctl.step(_state(0.02, 0.05), REF)
+    first = res.queries[0]  # the cycle's state query comes first
+    assert math.isclose(float(first.steer_rate[0]), 0.05 / 0.02, rel_tol=1e-12)
+
+
+def test_planar_mean_moves_the_plan_only_when_enabled() -> None:
+    sideways = (0.0, 1.5, 0.0)  # a learned 1.5 m/s^2 push to the left (normal to heading)
+
+    def plan(cfg: ControllerConfig, mean: tuple[float, float, float]) -> float:
+        ctl = _controller(cfg, RecordingResidual(mean))
+        return ctl.step(_state(0.0, 0.0), REF)[1].u_plan[1]
+
+    base = ControllerConfig()
+    none = plan(base, (0.0, 0.0, 0.0))
+    assert plan(replace(base, gp_planar=False), sideways) == none
+    # pushed left, the plan turns right (less yaw rate) to hold its course to the goal
+    assert plan(base, sideways) < none - 1e-3
