@@ -97,6 +97,9 @@ class ControllerConfig:
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
     tie_break_fraction: float = 1.0  # left bias, as a fraction of the BEM yaw-rate bound
+    # [m] an obstacle to be passed on its left is seen by the barrier as a larger disc whose
+    # centre lies this far right of the heading line (controller._committed_obstacle)
+    pass_side_clearance: float = 0.3
     bem_feedforward: bool = False  # feed the plan's BEM rate and acceleration to the roll law
     bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
     # Learning

@@ -391,20 +391,23 @@ class SkiStuntController:
         self._speed_cmd_prev = v
         return v
 
-    def _tie_break(self, state: TruckState) -> float:
+    def _tie_break(self, state: TruckState) -> tuple[float, dict[int, float]]:
         """The floor [rad/s] of the nominal yaw rate: a left bias when heading at an obstacle
         centre (module doc), -inf otherwise. Applied inside the nominal rollout, so the
         states the MPC tracks go left too (a bias on u_nom alone, with chi_d still heading
-        at the obstacle, lost to the barrier's local push to the near side)."""
+        at the obstacle, lost to the barrier's local push to the near side). Also returns,
+        for each obstacle (index) that the truck is to pass on its left, the lateral offset
+        [m] of its centre from the heading line (left > 0): see ``_committed_obstacle``."""
         cfg = self.cfg
         pos = np.array([state.x, state.y])
         heading = np.array([math.cos(state.yaw), math.sin(state.yaw)])
         hit = False
+        left_pass: dict[int, float] = {}
         v = max(state.speed, cfg.min_speed)
         kappa_left = self.p.gravity * math.tan(-cfg.roll_min) / v**2
         kappa_right = self.p.gravity * math.tan(cfg.roll_max) / v**2
         asymmetric = kappa_right < 0.9 * kappa_left
-        for ob in self.obstacles:
+        for i, ob in enumerate(self.obstacles):
             c = np.array([ob.x, ob.y])
             rho = ob.radius + ob.buffer
             ahead = float((c - pos) @ heading)
@@ -414,6 +417,7 @@ class SkiStuntController:
             offset = head_on_alignment(pos, state.yaw, c, rho)
             if abs(offset) < cfg.tie_break_width:
                 hit = True
+                left_pass[i] = offset * rho
             # With an asymmetric band (a training wheel at roll_max) right turns are the
             # weak side. Whenever the heading line cuts the obstacle and passing it on the
             # left asks less of the turning ability, go left: the barrier alone picks the
@@ -426,11 +430,32 @@ class SkiStuntController:
                 and left_pass_is_easier(offset * rho, ahead - rho, rho, kappa_left, kappa_right)
             ):
                 hit = True
+                left_pass[i] = offset * rho
         if not hit:
-            return -math.inf
+            return -math.inf, left_pass
         # a left turn leans toward the lifted side: its limit is roll_min
         band = self.p.gravity * math.tan(-cfg.roll_min) / max(state.speed, cfg.min_speed)
-        return cfg.tie_break_fraction * band
+        return cfg.tie_break_fraction * band, left_pass
+
+    def _committed_obstacle(
+        self, state: TruckState, ob: Obstacle, rho: float, lateral: float | None
+    ) -> tuple[float, float, float]:
+        """(x, y, rho) of the disc the MPC's barrier keeps out of.
+
+        The barrier is local: with an obstacle centre LEFT of the heading line, its fastest
+        way to raise h is a right turn, whatever side the pass rule chose, and next to a
+        training wheel the right turn may be too weak to get round (two offset obstacles:
+        the plan turned right into the first one, slack growing, then hit it). For an
+        obstacle to be passed on its left (``lateral`` [m]: its centre's offset from the
+        heading line, left > 0; None: no commitment) the barrier uses the disc moved right by
+        delta = lateral + ``pass_side_clearance`` and grown by delta. It contains the real
+        disc (|p - c| <= |p - c'| + delta), so keeping out of it keeps out of the obstacle,
+        and its centre lies right of the heading line: the barrier then pushes left too."""
+        if lateral is None:
+            return ob.x, ob.y, rho
+        delta = max(0.0, lateral + self.cfg.pass_side_clearance)
+        nx, ny = -math.sin(state.yaw), math.cos(state.yaw)  # left normal of the heading
+        return ob.x - delta * nx, ob.y - delta * ny, rho + delta
 
     def _roll_residual(self, state: TruckState, steer: float, around: float):
         """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady
@@ -441,6 +466,13 @@ class SkiStuntController:
         q = ResidualQuery.single(state.x_dot, state.y_dot, around, 0.0, steer, state.speed, 0.0)
         pred = self.residual.predict(q, variance=False)
         mu0, dmu0 = float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
+        # On two wheels the truck is an inverted pendulum: gravity's roll slope
+        # m g l_G cos(roll) / J_t is positive. A learned slope that cancels it would make the
+        # equilibrium jump (the root of F moves by mu0 / F', F' -> 0); the GP may take away
+        # at most half of it.
+        p = self.p
+        slope = p.mass * p.gravity * p.l_g * math.cos(around) / p.roll_inertia
+        dmu0 = max(dmu0, -0.5 * slope)
 
         def f(roll: float) -> tuple[float, float]:
             return mu0 + dmu0 * (roll - around), dmu0
@@ -572,7 +604,7 @@ class SkiStuntController:
         u_lo, u_hi = -p.gravity * math.tan(band[1]) / speed, -p.gravity * math.tan(band[0]) / speed
         lateral = self._lateral_residual(state, mu) if cfg.gp_planar else np.zeros(2)
         n_vec = np.array([-math.sin(state.yaw), math.cos(state.yaw)])
-        floor = self._tie_break(state)
+        floor, left_pass = self._tie_break(state)
         tie = math.isfinite(floor)
         u_nom, chi_d = self._nominal_plan(
             state, ref, speed_cmd, u_lo, u_hi, float(lateral @ n_vec), u_yaw_floor=floor
@@ -604,8 +636,13 @@ class SkiStuntController:
                 kp=400.0, kd=40.0, k_gravity=0.0, k_steer=1.0, gravity=p.gravity
             )
         mpc_obs = tuple(
-            MpcObstacle(ob.x, ob.y, ob.radius + ob.buffer + margin_m, h_margin)
-            for ob in self.obstacles
+            MpcObstacle(
+                *self._committed_obstacle(
+                    state, ob, ob.radius + ob.buffer + margin_m, left_pass.get(i)
+                ),
+                h_margin,
+            )
+            for i, ob in enumerate(self.obstacles)
         )
         problem = MpcProblem(
             dt=cfg.dt,

@@ -1,7 +1,8 @@
 """One GP per residual output, fitted by marginal likelihood with scikit-learn (paper Sec. II-C).
 
 Model, per output o in (x_dd, y_dd, roll_dd), on standardised inputs z = (xi - x_mean) / x_scale
-and standardised targets t = (y - y_mean) / y_scale:
+and standardised targets t = (y - y_mean) / y_scale (y_mean = 0 by default,
+``GPConfig.zero_mean_prior``: the residual's prior is the nominal model, y_scale its RMS):
 
     k_o(z, z') = s2_o exp(-1/2 sum_i (z_i - z'_i)^2 / l_oi^2)  +  n2_o delta(z, z')
                = ConstantKernel * RBF(ARD, one l per feature)   +  WhiteKernel
@@ -58,6 +59,9 @@ class GPConfig:
     noise_variance_init: float = 1e-2
     noise_variance_bounds: tuple[float, float] = (1e-6, 1.0)
     jitter: float = 1e-10  # sklearn's alpha: extra diagonal for numerical safety
+    # Zero prior mean for the residual (targets scaled by their RMS, not centred): far from
+    # the data the model is the nominal one. False centres the targets on their mean.
+    zero_mean_prior: bool = True
     # BLAS threads during the fit (threadpoolctl); None leaves the process setting. One
     # thread is the robust default on a shared 2-core machine (DESIGN 2c).
     fit_threads: int | None = 1
@@ -467,6 +471,13 @@ def fit_residual_gp(
 
     x_mean, x_scale = _scale(Xt)
     y_mean, y_scale = _scale(Yt)
+    if cfg.zero_mean_prior:
+        # The prior mean of the residual is zero (the nominal model), not the data's average:
+        # far from the data the GP then hands back the nominal model instead of a constant
+        # offset learned elsewhere (a mean of a rad/s^2 in roll is a BEM shift of ~a / 24 rad
+        # wherever the GP knows nothing; the twin's pooled data average -0.19). Scale by RMS.
+        y_scale = np.sqrt(y_scale**2 + y_mean**2)
+        y_mean = np.zeros_like(y_mean)
     Z = (Xt - x_mean) / x_scale
     T = (Yt - y_mean) / y_scale
     caught: list[str] = []

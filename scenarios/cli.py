@@ -384,6 +384,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:  # `skistunt run ... | head`: the reader left; the run is written
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # no flush error at exit
+        return EXIT_OK
     except bad_input as exc:
         print(_error_line(exc), file=sys.stderr)
         return EXIT_BAD_INPUT

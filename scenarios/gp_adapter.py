@@ -6,7 +6,7 @@ Default GP (``residual_for_plant``): ``--gp FILE`` if given; else for the analyt
 the paper's GP, 1000 excitation points of the analytic plant against the paper's nominal
 model (``learning.gp.fit_default_paper_gp``, causal features without the steer rate),
 fitted once (~20-40 s) and cached as
-``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v2.npz; for the
+``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v3.npz; for the
 twin the file shipped as ``scenarios/data/default-gp-twin.npz`` (1000 points of randomised
 twins, Cholesky factors rebuilt on load; the command that made it is in its metadata,
 ``extra.reproduce``, and in README.md).
@@ -24,6 +24,19 @@ the query has no speed rate; the u_v parts of the planar rows cancel exactly, so
 only drops the speed-rate part of the extended model's yaw acceleration). The variance is
 unchanged (a known shift), d mu / d roll gains the shift's derivative (central difference).
 A GP whose features need accelerations (the paper's set) is refused.
+
+Trust. The controller also asks the GP at states it has not visited yet: the BEM at the
+planned steer and its equilibrium roll. Where the data are thin the posterior mean can
+still be large (twin-obstacle at 1.5 m/s: at the planned 20 deg steer the roll mean was
+-5.5 rad/s^2 with sigma 3.3 of the prior's 4.6, and the BEM put the equilibrium at +10 deg
+for a planned LEFT turn). So the learned mean is weighted by how much the data pin it down,
+
+    w = clip((r_hi - r) / (r_hi - r_lo), 0, 1),   r = sigma / sigma_prior   (per output),
+
+full weight while sigma is below ``trust_ratio[0]`` of the prior's, none above
+``trust_ratio[1]`` (the nominal model alone there). At the controller's own states on the
+twin r is ~0.1 (sigma 0.4-0.7 rad/s^2 in roll), so w = 1 there. The variance is returned
+unchanged (the margins still see the GP's uncertainty); d mean / d roll is weighted alike.
 """
 
 from __future__ import annotations
@@ -36,7 +49,9 @@ import numpy as np
 from control.params import TruckParams
 from control.residual import ResidualPrediction, ResidualQuery
 
-CACHE_VERSION = "v2"
+# sigma / sigma_prior below which the learned mean counts in full, above which not at all
+DEFAULT_TRUST_RATIO = (0.3, 0.6)
+CACHE_VERSION = "v3"  # v3: zero-mean prior (learning.gp.GPConfig.zero_mean_prior)
 DEFAULT_POINTS = 1000
 
 
@@ -50,10 +65,17 @@ class GPResidual:
     controller's simplified nominal model when the two differ (module docstring)."""
 
     def __init__(  # type: ignore[no-untyped-def]
-        self, predictor, name: str = "gp", controller_params: TruckParams | None = None
+        self,
+        predictor,
+        name: str = "gp",
+        controller_params: TruckParams | None = None,
+        trust_ratio: tuple[float, float] | None = DEFAULT_TRUST_RATIO,
     ) -> None:
         self.predictor = predictor
         self.name = name
+        if trust_ratio is not None and not 0.0 <= trust_ratio[0] < trust_ratio[1]:
+            raise ValueError(f"trust_ratio must satisfy 0 <= lo < hi, got {trust_ratio}")
+        self.trust_ratio = trust_ratio
         self.columns = predictor.feature_set.columns
         bad = [c for c in self.columns if c.endswith("_dd")]
         if bad:
@@ -90,6 +112,15 @@ class GPResidual:
         ctrl = nominal_accelerations(self._ctrl_params, variant="simplified", **common)  # type: ignore[arg-type]
         return gp - ctrl
 
+    def trust_weight(self, variance: np.ndarray) -> np.ndarray:
+        """w in [0, 1] per query and output (module docstring), from the latent variance
+        (n, 3) and the GP's prior variance."""
+        assert self.trust_ratio is not None
+        lo, hi = self.trust_ratio
+        prior = self.predictor.model.signal_variance_physical()
+        r = np.sqrt(np.maximum(variance, 0.0) / prior)
+        return np.clip((hi - r) / (hi - lo), 0.0, 1.0)
+
     def _features(self, q: ResidualQuery) -> np.ndarray:
         return np.column_stack([np.asarray(getattr(q, c), dtype=float) for c in self.columns])
 
@@ -98,9 +129,12 @@ class GPResidual:
     ) -> ResidualPrediction:
         x = self._features(query)
         grad = None
-        if variance:
+        if variance or self.trust_ratio is not None:  # the trust weight needs the variance
             pred = self.predictor.predict(x, mean_grad=roll_gradient)
             mean, var, grad = pred.mean, pred.variance, pred.mean_grad
+            var_all = var
+            if not variance:
+                var = np.zeros_like(mean)
         elif roll_gradient:  # the BEM's Newton steps: no variance, skip the triangular solves
             mean, grad = self.predictor.mean_and_grad(x)
             var = np.zeros_like(mean)
@@ -113,6 +147,9 @@ class GPResidual:
             else grad @ self.predictor.feature_set.roll_jacobian()
         )
         mean, var, droll = np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(droll)
+        if self.trust_ratio is not None:
+            w = self.trust_weight(np.atleast_2d(var_all))
+            mean, droll = w * mean, w * droll
         if self.rebase:
             roll = np.asarray(query.roll, dtype=float)
             mean = mean + self._shift(query, roll)

@@ -81,3 +81,26 @@ def test_planar_mean_moves_the_plan_only_when_enabled() -> None:
     assert plan(replace(base, gp_planar=False), sideways) == none
     # pushed left, the plan turns right (less yaw rate) to hold its course to the goal
     assert plan(base, sideways) < none - 1e-3
+
+
+def test_committed_obstacle_disc_contains_the_real_one_and_lies_right() -> None:
+    """An obstacle to be passed on its left is seen by the barrier as a larger disc moved
+    right of the heading line: outside it is outside the real obstacle (safety kept), and
+    its centre is right of the line, so the barrier's push is to the left."""
+    from twin.interface import Obstacle
+
+    ctl = _controller(ControllerConfig(), RecordingResidual((0.0, 0.0, 0.0)))
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        yaw = rng.uniform(-math.pi, math.pi)
+        state = replace(_state(0.0, 0.0), yaw=yaw)
+        ob = Obstacle(x=rng.uniform(3, 9), y=rng.uniform(-3, 3), radius=1.2, buffer=0.5)
+        rho = 1.7
+        # the centre's offset from the heading line (left > 0), as the pass rule reports it
+        lateral = -math.sin(yaw) * (ob.x - state.x) + math.cos(yaw) * (ob.y - state.y)
+        cx, cy, r = ctl._committed_obstacle(state, ob, rho, lateral)
+        assert math.hypot(cx - ob.x, cy - ob.y) + rho <= r + 1e-9  # contains the real disc
+        moved = -math.sin(yaw) * (cx - state.x) + math.cos(yaw) * (cy - state.y)
+        assert moved <= min(lateral, -ctl.cfg.pass_side_clearance) + 1e-9
+    # no commitment: the disc itself
+    assert ctl._committed_obstacle(_state(0, 0), Obstacle(5, 1, 1.0, 0.5), 1.5, None) == (5, 1, 1.5)

@@ -116,6 +116,9 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     # variance shrinks at the data and returns to the prior far from it
     assert np.all(np.median(pn.variance, axis=0) < 0.2 * prior)
     assert np.all(pf.variance > 0.9 * prior) and np.all(pf.variance <= prior * (1 + 1e-9))
+    # trusted where the data pin it down, the nominal model (zero residual) far from them
+    assert np.all(gp.trust_weight(pn.variance)[np.sqrt(pn.variance / prior) < 0.3] == 1.0)
+    assert np.all(pf.mean == 0.0) and np.all(pf.dmean_droll == 0.0)
     # the controller's subset variance never undercuts the exact one
     exact = ResidualPredictor(model, variance="exact").predict(near).variance
     assert np.all(pn.variance >= exact * (1 - 1e-9) - 1e-12)
