@@ -450,12 +450,23 @@ class SkiStuntController:
         heading line, left > 0; None: no commitment) the barrier uses the disc moved right by
         delta = lateral + ``pass_side_clearance`` and grown by delta. It contains the real
         disc (|p - c| <= |p - c'| + delta), so keeping out of it keeps out of the obstacle,
-        and its centre lies right of the heading line: the barrier then pushes left too."""
+        and its centre lies right of the heading line: the barrier then pushes left too.
+        Used only while the limit left turn clears the larger disc."""
         if lateral is None:
             return ob.x, ob.y, rho
         delta = max(0.0, lateral + self.cfg.pass_side_clearance)
         nx, ny = -math.sin(state.yaw), math.cos(state.yaw)  # left normal of the heading
-        return ob.x - delta * nx, ob.y - delta * ny, rho + delta
+        cx, cy, r = ob.x - delta * nx, ob.y - delta * ny, rho + delta
+        # Only if the left pass is still open: the limit left turn (radius v^2 / (g tan
+        # |roll_min|)) must stay out of the larger disc. Otherwise the commitment would make
+        # the barrier infeasible where the real one may not be (a slalom run that had looped
+        # round one obstacle, heading at the next from 8 m: both sides closed).
+        v = max(state.speed, self.cfg.min_speed)
+        r_left = v * v / (self.p.gravity * math.tan(-self.cfg.roll_min))
+        lx, ly = state.x + r_left * nx, state.y + r_left * ny
+        if math.hypot(cx - lx, cy - ly) < r_left + r:
+            return ob.x, ob.y, rho
+        return cx, cy, r
 
     def _roll_residual(self, state: TruckState, steer: float, around: float):
         """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady

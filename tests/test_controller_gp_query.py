@@ -91,7 +91,8 @@ def test_committed_obstacle_disc_contains_the_real_one_and_lies_right() -> None:
 
     ctl = _controller(ControllerConfig(), RecordingResidual((0.0, 0.0, 0.0)))
     rng = np.random.default_rng(3)
-    for _ in range(200):
+    kept = moved_on = 0
+    for _ in range(400):
         yaw = rng.uniform(-math.pi, math.pi)
         state = replace(_state(0.0, 0.0), yaw=yaw)
         ob = Obstacle(x=rng.uniform(3, 9), y=rng.uniform(-3, 3), radius=1.2, buffer=0.5)
@@ -99,8 +100,18 @@ def test_committed_obstacle_disc_contains_the_real_one_and_lies_right() -> None:
         # the centre's offset from the heading line (left > 0), as the pass rule reports it
         lateral = -math.sin(yaw) * (ob.x - state.x) + math.cos(yaw) * (ob.y - state.y)
         cx, cy, r = ctl._committed_obstacle(state, ob, rho, lateral)
+        if (cx, cy, r) == (ob.x, ob.y, rho):  # the limit left turn would enter the big disc
+            kept += 1
+            continue
+        moved_on += 1
         assert math.hypot(cx - ob.x, cy - ob.y) + rho <= r + 1e-9  # contains the real disc
         moved = -math.sin(yaw) * (cx - state.x) + math.cos(yaw) * (cy - state.y)
         assert moved <= min(lateral, -ctl.cfg.pass_side_clearance) + 1e-9
+        # and the left pass stays open: the limit left turn keeps out of it
+        r_left = 2.5**2 / (9.81 * math.tan(-ctl.cfg.roll_min))
+        lx = state.x - r_left * math.sin(yaw)
+        ly = state.y + r_left * math.cos(yaw)
+        assert math.hypot(cx - lx, cy - ly) >= r_left + r
+    assert kept > 10 and moved_on > 10  # both cases drawn
     # no commitment: the disc itself
     assert ctl._committed_obstacle(_state(0, 0), Obstacle(5, 1, 1.0, 0.5), 1.5, None) == (5, 1, 1.5)
