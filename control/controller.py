@@ -417,7 +417,8 @@ class SkiStuntController:
             offset = head_on_alignment(pos, state.yaw, c, rho)
             if abs(offset) < cfg.tie_break_width:
                 hit = True
-                left_pass[i] = offset * rho
+                if asymmetric:  # the commitment is for the weak right side only
+                    left_pass[i] = offset * rho
             # With an asymmetric band (a training wheel at roll_max) right turns are the
             # weak side. Whenever the heading line cuts the obstacle and passing it on the
             # left asks less of the turning ability, go left: the barrier alone picks the
@@ -442,7 +443,9 @@ class SkiStuntController:
     ) -> tuple[float, float, float]:
         """(x, y, rho) of the disc the MPC's barrier keeps out of.
 
-        The barrier is local: with an obstacle centre LEFT of the heading line, its fastest
+        Only with an asymmetric band (a training wheel; the analytic plant's band is
+        symmetric and keeps the real disc). The barrier is local: with an obstacle centre
+        LEFT of the heading line, its fastest
         way to raise h is a right turn, whatever side the pass rule chose, and next to a
         training wheel the right turn may be too weak to get round (two offset obstacles:
         the plan turned right into the first one, slack growing, then hit it). For an

@@ -177,7 +177,23 @@ def run_scenario(
     """Run one scenario; always writes summary.json, trajectory and events into out_dir.
 
     ``wrap_plant``: applied to the plant before the run (e.g. ``scenarios.onpolicy``'s
-    sampling wrapper, which takes residual data along the closed loop)."""
+    sampling wrapper, which takes residual data along the closed loop).
+
+    With one BLAS thread throughout, as in the sweep's workers: the GP's factors and products
+    are then summed in the same order, so a run and the same seed inside a sweep are the
+    same run (with more threads the round-off differs and the closed loop drifts apart after
+    ~0.5 s); the 20 ms loop's small products gain nothing from threads anyway."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _run_scenario(spec, options, wrap_plant)
+
+
+def _run_scenario(
+    spec: ScenarioSpec,
+    options: RunOptions,
+    wrap_plant: Callable[[Plant], Plant] | None,
+) -> RunRecord:
     out_dir = Path(options.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     use_gp = options.use_gp

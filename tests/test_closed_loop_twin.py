@@ -107,3 +107,18 @@ def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
     without = offset(0.0)
     assert without > math.radians(0.5)
     assert offset(20.0) < 0.1 * without
+
+
+def test_a_run_and_the_same_seed_in_a_parallel_sweep_are_the_same_run(tmp_path, _run) -> None:
+    """Both use one BLAS thread throughout (GP factors and products summed alike), so the
+    20-seed tables describe exactly the runs `skistunt run --seed N` gives."""
+    from scenarios.cli import main
+
+    _, rec = _run("twin-obstacle", 6, "duration_s=4", gp=True)
+    out = tmp_path / "sw"
+    assert main(["sweep", "twin-obstacle", "--seeds", "2", "--seed", "5", "--jobs", "2",
+                 "--set", "duration_s=4", "--no-plots", "--quiet", "--out", str(out)]) in (0, 1)  # fmt: skip
+    (run_dir,) = [p for p in out.iterdir() if p.name.endswith("-s6")]
+    swept = np.load(run_dir / "trajectory.npz")
+    for key in ("x", "y", "roll", "steer", "gp_mean_roll"):
+        np.testing.assert_array_equal(rec.trajectory[key], swept[key])
