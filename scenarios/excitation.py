@@ -207,14 +207,18 @@ class _Excitation:
         return Command(speed=self.speed_sp, steer=float(np.clip(steer, -STEER_MAX, STEER_MAX)))
 
 
-def _timestep(plant: Plant) -> float:
+def physics_timestep(plant: Plant) -> float:
+    """[s] The plant's physics step (MuJoCo's timestep, the analytic plant's substep)."""
     model = getattr(plant, "model", None)
     if model is not None:
         return float(model.opt.timestep)
     return float(plant.config.substep)  # type: ignore[attr-defined]
 
 
-def _sample_row(sa: TruckState, sc: TruckState, sb: TruckState, cmd: Command) -> list[float]:
+def sample_row(sa: TruckState, sc: TruckState, sb: TruckState, cmd: Command) -> list[float]:
+    """One ``RAW_COLUMNS`` row: the state ``sc`` in the middle of the window from ``sa`` to
+    ``sb``, central differences over the window for the rates and accelerations (module
+    docstring), the command held over it."""
     span = sb.t - sa.t
 
     def rate(name: str) -> float:
@@ -253,7 +257,7 @@ def run_episode(
     obs = plant.reset(start, seed=seed)
     drawn = getattr(plant, "random_sample", None)
     exc = _Excitation(cfg, rng, speed0)
-    dt_phys = _timestep(plant)
+    dt_phys = physics_timestep(plant)
     half_steps = max(1, round(0.5 * cfg.window_s / dt_phys))
     h = half_steps * dt_phys
     if 2 * h > cfg.ctrl_dt + 1e-12:
@@ -295,7 +299,7 @@ def run_episode(
             end = "touch-down"
             break
         if record:
-            row = _sample_row(sa, sc, sb, cmd)
+            row = sample_row(sa, sc, sb, cmd)
             if not all(math.isfinite(v) for v in row):
                 end = "diverged: non-finite sample"
                 break

@@ -12,7 +12,7 @@ standard cure (data aggregation, as in DAgger: run the current controller, add i
 is stepped through physics step by physics step, so one sample per control period is taken
 exactly as the excitation takes them: from the true states s(t - h), s(t), s(t + h) with
 2h = dt (the whole control period), central differences for the accelerations, the steer
-rate and dv/dt (``scenarios.excitation._sample_row``). The period is advanced in two
+rate and dv/dt (``scenarios.excitation.sample_row``). The period is advanced in two
 halves, which leaves the run unchanged (see ``SamplingPlant.advance``). Samples are kept
 only on two wheels without a collision (at the three states), every ``stride``-th period;
 those where the training wheel touched at one of the three states are kept but flagged.
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from learning.samples import Samples
-from scenarios.excitation import _sample_row, _timestep
+from scenarios.excitation import physics_timestep, sample_row
 from twin.interface import Command, Plant, TruckState
 
 
@@ -52,7 +52,7 @@ class SamplingPlant:
         self.training_wheel: list[bool] = []
         self._cmd = Command(speed=0.0, steer=0.0)
         self._period = 0
-        self._dt_phys = _timestep(plant)
+        self._dt_phys = physics_timestep(plant)
 
     def __getattr__(self, name: str) -> Any:  # everything not sampled is the plant's own
         return getattr(self._plant, name)
@@ -81,7 +81,7 @@ class SamplingPlant:
         sb, f2 = plant.true_state(), plant.flags()
         flags = (f0, f1, f2)
         if all(f.two_wheel and not f.collided and not f.rolled_over for f in flags):
-            row = _sample_row(sa, sc, sb, self._cmd)
+            row = sample_row(sa, sc, sb, self._cmd)
             if all(math.isfinite(v) for v in row):
                 self.rows.append(row)
                 self.training_wheel.append(any(f.training_wheel for f in flags))
