@@ -72,10 +72,15 @@ class ControllerConfig:
     # is critically damped (double pole at -5.9 1/s). Set kd = 20 to run the paper's value.
     kp: float = 35.0  # [1/s^2]
     kd: float = 12.0  # [1/s]
-    # Integral action on the roll error (off by default): the nominal model's drift error
-    # leaves a steady roll offset, ~0.25 deg short of the BEM in the twin's right turns.
-    roll_ki: float = 0.0  # [1/s^3]
+    # Integral action on the roll error: the nominal model's drift error leaves a steady
+    # roll offset (~0.25-1 deg short of the BEM in the twin's right turns, where the band is
+    # only +3.5 deg, so turns come out weaker than planned and the goal approach loops).
+    # Integrated only within roll_ki_band of the target (conditional anti-windup): with
+    # integration everywhere, the sharp-turn handover and the slalom's swings wound it up
+    # and twin-slalom fell to 16/20; within 1 deg, 20/20 (session 3). 0 turns it off.
+    roll_ki: float = 20.0  # [1/s^3]
     roll_ki_limit: float = 3.0  # [rad/s^2] bound of the integral's contribution
+    roll_ki_band: float = math.radians(1.0)  # [rad] integrate only while |roll - roll_e| < this
     gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
     # Steering and speed
     steer_max: float = math.radians(30.0)  # [rad]

@@ -712,11 +712,12 @@ class SkiStuntController:
         gains = scheduled_gains(cfg.kp, cfg.kd, state.speed, cfg.gain_schedule_speed)
         mu_roll = float(mu[2]) if cfg.gp_in_roll_law else 0.0
         if self._phase == "balance":
-            if cfg.roll_ki > 0:  # anti-windup: the integral's term stays within roll_ki_limit
+            err = state.roll - roll_e
+            if cfg.roll_ki > 0 and abs(err) < cfg.roll_ki_band:
+                # anti-windup: integrate only near the target (the steady offset is what it
+                # is for; a transient's error is the PD law's), the term within roll_ki_limit
                 lim = cfg.roll_ki_limit / cfg.roll_ki
-                self._roll_err_int = min(
-                    max(self._roll_err_int + (state.roll - roll_e) * cfg.dt, -lim), lim
-                )
+                self._roll_err_int = min(max(self._roll_err_int + err * cfg.dt, -lim), lim)
             u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
             # The residual depends on the steering this very law chooses (the paper's plant:
             # the true roll gain is J_nom / J_true of the nominal one), so the GP term taken

@@ -95,11 +95,13 @@ def test_twin_circle_calibration_error_drives_a_circle(_run) -> None:
 
 
 def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
-    """controller.roll_ki (off by default): with a calibration error the roll law alone
-    settles off its BEM target (the nominal drift is wrong there); the integral removes it."""
+    """controller.roll_ki: with a calibration error the roll law alone settles off its BEM
+    target (the nominal drift is wrong there); the integral removes it. (Here integrated at
+    any error: by default only within 1 deg, and this offset is ~2 deg.)"""
 
     def offset(ki: float) -> float:
-        _, rec = _run("twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}")
+        _, rec = _run("twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}",
+                      "controller.roll_ki_band=10.0")  # fmt: skip
         tr = rec.trajectory
         late = tr["t"] > 8.0
         return float(np.median(np.abs(tr["roll_observed"][late] - tr["roll_target"][late])))
