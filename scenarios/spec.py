@@ -90,7 +90,7 @@ REFERENCE_KINDS: tuple[str, ...] = ("line", "free")
 
 # ControllerConfig fields held in radians: in a scenario file they carry a unit suffix.
 # (A test checks that every field commented "[rad...]" in control/config.py is listed.)
-ANGLE_FIELDS: frozenset[str] = frozenset({"steer_max"})  # given as <name>_deg
+ANGLE_FIELDS: frozenset[str] = frozenset({"steer_max", "roll_ki_band"})  # given as <name>_deg
 ANGLE_RATE_FIELDS: frozenset[str] = frozenset(
     {"steer_rate_max", "plan_roll_rate_max"}
 )  # given as <name>_deg_s

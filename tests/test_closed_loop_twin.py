@@ -101,7 +101,7 @@ def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
 
     def offset(ki: float) -> float:
         _, rec = _run("twin-circle", 4, "twin.randomize=false", f"controller.roll_ki={ki}",
-                      "controller.roll_ki_band=10.0")  # fmt: skip
+                      "controller.roll_ki_band_deg=600")  # fmt: skip
         tr = rec.trajectory
         late = tr["t"] > 8.0
         return float(np.median(np.abs(tr["roll_observed"][late] - tr["roll_target"][late])))
