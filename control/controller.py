@@ -159,6 +159,10 @@ class SkiStuntController:
             residual if (residual is not None and config.use_gp) else ZeroResidual()
         )
         self.initiation = initiation or InitiationPlan()
+        # g tan(-roll_min) [m/s^2]: the lateral acceleration of the tightest left turn the
+        # roll band allows (a left turn leans toward the lifted side: its limit is roll_min);
+        # the left curvature limit is this / v^2, the yaw-rate limit this / v.
+        self._g_tan_left = params.gravity * math.tan(-config.roll_min)
         if config.cbf_gains == "paper":
             self.obs_gains = HocbfGains.paper(*config.paper_gamma)
             self.roll_gains = HocbfGains.paper(*config.paper_gamma)
@@ -404,7 +408,7 @@ class SkiStuntController:
         hit = False
         left_pass: dict[int, float] = {}
         v = max(state.speed, cfg.min_speed)
-        kappa_left = self.p.gravity * math.tan(-cfg.roll_min) / v**2
+        kappa_left = self._g_tan_left / v**2
         kappa_right = self.p.gravity * math.tan(cfg.roll_max) / v**2
         asymmetric = kappa_right < 0.9 * kappa_left
         for i, ob in enumerate(self.obstacles):
@@ -434,9 +438,7 @@ class SkiStuntController:
                 left_pass[i] = offset * rho
         if not hit:
             return -math.inf, left_pass
-        # a left turn leans toward the lifted side: its limit is roll_min
-        band = self.p.gravity * math.tan(-cfg.roll_min) / max(state.speed, cfg.min_speed)
-        return cfg.tie_break_fraction * band, left_pass
+        return cfg.tie_break_fraction * (self._g_tan_left / v), left_pass  # left yaw-rate bound
 
     def _committed_obstacle(
         self, state: TruckState, ob: Obstacle, rho: float, lateral: float | None
@@ -465,7 +467,7 @@ class SkiStuntController:
         # the barrier infeasible where the real one may not be (a slalom run that had looped
         # round one obstacle, heading at the next from 8 m: both sides closed).
         v = max(state.speed, self.cfg.min_speed)
-        r_left = v * v / (self.p.gravity * math.tan(-self.cfg.roll_min))
+        r_left = v * v / self._g_tan_left
         lx, ly = state.x + r_left * nx, state.y + r_left * ny
         if math.hypot(cx - lx, cy - ly) < r_left + r:
             return ob.x, ob.y, rho

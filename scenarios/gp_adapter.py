@@ -76,13 +76,15 @@ class GPResidual:
         if trust_ratio is not None and not 0.0 <= trust_ratio[0] < trust_ratio[1]:
             raise ValueError(f"trust_ratio must satisfy 0 <= lo < hi, got {trust_ratio}")
         self.trust_ratio = trust_ratio
+        model = getattr(predictor, "model", None)
+        # the prior variance per output, once (the trust weight needs it on every query)
+        self._prior_var = None if model is None else model.signal_variance_physical()
         self.columns = predictor.feature_set.columns
         bad = [c for c in self.columns if c.endswith("_dd")]
         if bad:
             raise ValueError(
                 f"the GP's feature set needs accelerations {bad}; the controller cannot supply them (use the causal set)"
             )
-        model = getattr(predictor, "model", None)
         self.gp_variant: str = getattr(model, "nominal_variant", "simplified")
         recorded = getattr(getattr(model, "metadata", None), "nominal_params", None) or {}
         self.gp_params: TruckParams | None = TruckParams(**recorded) if recorded else None
@@ -115,10 +117,9 @@ class GPResidual:
     def trust_weight(self, variance: np.ndarray) -> np.ndarray:
         """w in [0, 1] per query and output (module docstring), from the latent variance
         (n, 3) and the GP's prior variance."""
-        assert self.trust_ratio is not None
+        assert self.trust_ratio is not None and self._prior_var is not None
         lo, hi = self.trust_ratio
-        prior = self.predictor.model.signal_variance_physical()
-        r = np.sqrt(np.maximum(variance, 0.0) / prior)
+        r = np.sqrt(np.maximum(variance, 0.0) / self._prior_var)
         return np.clip((hi - r) / (hi - lo), 0.0, 1.0)
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
@@ -128,28 +129,25 @@ class GPResidual:
         self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
     ) -> ResidualPrediction:
         x = self._features(query)
-        grad = None
-        if variance or self.trust_ratio is not None:  # the trust weight needs the variance
+        trusted = self.trust_ratio is not None
+        grad, var = None, None
+        if variance or trusted:  # the trust weight needs the variance
             pred = self.predictor.predict(x, mean_grad=roll_gradient)
             mean, var, grad = pred.mean, pred.variance, pred.mean_grad
-            var_all = var
-            if not variance:
-                var = np.zeros_like(mean)
         elif roll_gradient:  # the BEM's Newton steps: no variance, skip the triangular solves
             mean, grad = self.predictor.mean_and_grad(x)
-            var = np.zeros_like(mean)
         else:
             mean = self.predictor.mean(x)
-            var = np.zeros_like(mean)
+        mean = np.atleast_2d(mean)
         droll = (
             np.zeros_like(mean)
             if grad is None
-            else grad @ self.predictor.feature_set.roll_jacobian()
+            else np.atleast_2d(grad @ self.predictor.feature_set.roll_jacobian())
         )
-        mean, var, droll = np.atleast_2d(mean), np.atleast_2d(var), np.atleast_2d(droll)
-        if self.trust_ratio is not None:
-            w = self.trust_weight(np.atleast_2d(var_all))
+        if trusted:
+            w = self.trust_weight(np.atleast_2d(var))
             mean, droll = w * mean, w * droll
+        var = np.atleast_2d(var) if variance else np.zeros_like(mean)
         if self.rebase:
             roll = np.asarray(query.roll, dtype=float)
             mean = mean + self._shift(query, roll)

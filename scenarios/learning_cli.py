@@ -192,12 +192,17 @@ def _collect(argv: list[str]) -> int:
     print(f"{len(ds)} samples from {len(res.episodes)} episodes in {wall:.1f} s -> {out} "
           f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
     print(f"episode ends: {info['episode_ends']}; training-wheel samples: {tw}")
+    _print_residual_sizes(ds)
+    return EXIT_OK
+
+
+def _print_residual_sizes(ds: Any) -> None:
+    """The nominal model, and per output the rms of the measured and the residual target."""
     rms = np.sqrt(np.mean(ds.targets**2, axis=0))
     meas = np.sqrt(np.mean(np.column_stack([ds.samples[c] for c in ds.target_names]) ** 2, 0))
-    print(f"nominal: {args.nominal}, {ds.nominal_params}")
+    print(f"nominal: {ds.nominal_variant}, {ds.nominal_params}")
     for name, r, m in zip(ds.target_names, rms, meas, strict=True):
         print(f"  {name:8s} rms measured {m:8.4f}   rms residual {r:8.4f}")
-    return EXIT_OK
 
 
 def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> int:
@@ -263,9 +268,7 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
     save_dataset(out, ds)
     ok = sum(lg.success for lg in logs)
     print(f"{len(ds)} samples from {len(logs)} runs ({ok} successful) in {wall:.1f} s -> {out}")
-    rms = np.sqrt(np.mean(ds.targets**2, axis=0))
-    for name, r in zip(ds.target_names, rms, strict=True):
-        print(f"  {name:8s} rms residual {r:8.4f}")
+    _print_residual_sizes(ds)
     return EXIT_OK
 
 
