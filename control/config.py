@@ -81,6 +81,22 @@ class ControllerConfig:
     roll_ki: float = 20.0  # [1/s^3]
     roll_ki_limit: float = 3.0  # [rad/s^2] bound of the integral's contribution
     roll_ki_band: float = math.radians(1.0)  # [rad] integrate only while |roll - roll_e| < this
+    # Outside the band the integral decays with this time constant instead of being held: a
+    # held term of up to roll_ki_limit / kp (~5 deg) can park the roll outside the band for
+    # good (the P term cancelled by the frozen integral, so neither moves; seen on twin-slalom
+    # once the BEM target itself was corrected by bem_yaw_ki). math.inf holds it.
+    roll_ki_leak_s: float = 0.5  # [s]
+    # Integral action on the yaw rate, through the BEM target: the BEM maps the planned yaw
+    # rate to a roll with the model (+ GP); where that map is wrong the roll law holds the
+    # target and the truck turns at another rate (twin-obstacle at 1.5 m/s: ~1/3 of the
+    # planned right turn, so the goal approach spirals out). The target is corrected by
+    #   d(delta)/dt = bem_yaw_ki (v / g) (yaw_rate - u_yaw,plan),  |delta| <= bem_yaw_limit
+    # (v / g = -d roll_e / d u_yaw of the nominal BEM near 0, so the yaw error decays at
+    # ~bem_yaw_ki), integrated only while the roll is within roll_ki_band of its target
+    # (the same conditional anti-windup: in a transient the yaw rate is the roll law's).
+    # The corrected target is still clipped to the roll band. 0 turns it off.
+    bem_yaw_ki: float = 0.5  # [1/s]
+    bem_yaw_limit: float = math.radians(3.0)  # [rad]
     gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
     # Steering and speed
     steer_max: float = math.radians(30.0)  # [rad]
@@ -134,5 +150,9 @@ class ControllerConfig:
             raise ValueError(f"controller.horizon must be >= 1, got {self.horizon}")
         if not self.dt > 0:
             raise ValueError(f"controller.dt must be > 0, got {self.dt}")
+        if not self.roll_ki_leak_s > 0:
+            raise ValueError(f"controller.roll_ki_leak_s must be > 0, got {self.roll_ki_leak_s}")
+        if not (self.bem_yaw_ki >= 0 and self.bem_yaw_limit >= 0):
+            raise ValueError("controller.bem_yaw_ki and bem_yaw_limit must be >= 0")
         if not 0.5 < self.margin_probability < 1:
             raise ValueError("controller.margin_probability must lie in (0.5, 1)")

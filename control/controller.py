@@ -185,6 +185,7 @@ class SkiStuntController:
         self._phase: Phase = "balance"
         self._speed_cmd_prev: float | None = None  # [m/s] for the braking limit
         self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
+        self._bem_yaw_corr = 0.0  # [rad] the yaw-rate integral's BEM correction (bem_yaw_ki)
         self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
         self._last_goal_side = 0.0
         self._initiate_t0: float | None = None  # [s] when the sharp turn began
@@ -678,6 +679,8 @@ class SkiStuntController:
             u_yaw_prev=float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]),
             u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
         )
+        # the yaw rate the target of the last cycle was computed for (bem_yaw_ki)
+        u_yaw_last = float(self._plan[0, 1]) if self._have_plan else None
         data, lin = build_mpc_qp(problem)
         result = self.solver.solve(data)
         n_u = 2 * h
@@ -693,6 +696,12 @@ class SkiStuntController:
         # BEM from the plan (line 6) and its rates along the plan
         steer_plan = self._steer_command(state, float(u_plan[1]), speed, rate_limited=False).steer
         roll_e, bem_it = self._bem(state, float(u_plan[1]), steer_plan)
+        if self._phase == "balance" and cfg.bem_yaw_ki > 0:
+            if u_yaw_last is not None and abs(state.roll - self._roll_e_prev) < cfg.roll_ki_band:
+                step = cfg.bem_yaw_ki * speed / p.gravity * (state.yaw_rate - u_yaw_last) * cfg.dt
+                lim = cfg.bem_yaw_limit
+                self._bem_yaw_corr = min(max(self._bem_yaw_corr + step, -lim), lim)
+            roll_e += self._bem_yaw_corr
         if self._phase == "balance":
             # The plan's yaw rate keeps the nominal BEM inside the band; the GP's term can push
             # the equilibrium past its edge. Never aim the roll law outside the safe set.
@@ -720,6 +729,8 @@ class SkiStuntController:
                 # is for; a transient's error is the PD law's), the term within roll_ki_limit
                 lim = cfg.roll_ki_limit / cfg.roll_ki
                 self._roll_err_int = min(max(self._roll_err_int + err * cfg.dt, -lim), lim)
+            elif cfg.roll_ki > 0:  # and away from it, let go (roll_ki_leak_s)
+                self._roll_err_int *= math.exp(-cfg.dt / cfg.roll_ki_leak_s)
             u_roll = self._roll_law(state, roll_e, roll_e_dot, roll_e_dd, gains, mu_roll)
             # The residual depends on the steering this very law chooses (the paper's plant:
             # the true roll gain is J_nom / J_true of the nominal one), so the GP term taken

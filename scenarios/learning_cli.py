@@ -141,6 +141,12 @@ def _collect(argv: list[str]) -> int:
                     help="with --policy: seeds SEED .. SEED+N-1 of each scenario")  # fmt: skip
     ap.add_argument("--gp", default=None, metavar="MODEL.npz",
                     help="with --policy: the controller uses this GP (default: none)")  # fmt: skip
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="with --policy: override a key of every scenario, e.g. "
+                    "vehicle.speed_mps=1.5 (repeatable)")  # fmt: skip
+    ap.add_argument("--speeds", default=None, metavar="V[,V...]",
+                    help="with --policy: run every scenario at each of these speeds [m/s] "
+                    "(a line reference is scaled with it)")  # fmt: skip
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--out", required=True, metavar="FILE.npz")
     args = ap.parse_args(argv)
@@ -149,6 +155,8 @@ def _collect(argv: list[str]) -> int:
         return _collect_on_policy(args, argv, out)
     if args.gp is not None:
         raise UsageError("--gp needs --policy (excitation runs use no controller)")
+    if args.overrides or args.speeds is not None:
+        raise UsageError("--set / --speeds need --policy (they change the scenarios)")
     if args.samples > 1_000_000:
         raise UsageError(f"--samples {args.samples}: at most 1000000")
     if args.randomize and args.plant == "analytic":
@@ -205,6 +213,22 @@ def _print_residual_sizes(ds: Any) -> None:
         print(f"  {name:8s} rms measured {m:8.4f}   rms residual {r:8.4f}")
 
 
+def _speed_list(text: str | None) -> list[float]:
+    """``--speeds 1.5,2`` -> [1.5, 2.0]; each finite and > 0."""
+    if text is None:
+        return []
+    out = []
+    for part in text.split(","):
+        try:
+            v = float(part)
+        except ValueError:
+            raise UsageError(f"--speeds: {part.strip()!r} is not a number") from None
+        if not (math.isfinite(v) and v > 0.0):
+            raise UsageError(f"--speeds: {part.strip()} must be a finite speed > 0 [m/s]")
+        out.append(v)
+    return out
+
+
 def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> int:
     """``collect --policy``: samples along closed-loop scenario runs -> data set (.npz)."""
     from dataclasses import asdict
@@ -213,13 +237,16 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
     from learning.io import save_dataset
     from scenarios.excitation import model_file_hash, nominal_params_for
     from scenarios.onpolicy import collect_on_policy
-    from scenarios.spec import load_scenario
+    from scenarios.spec import load_scenario, speed_overrides, with_overrides
 
     names = [n.strip() for n in args.policy.split(",") if n.strip()]
     if not names:
         raise UsageError("--policy: give at least one scenario name or file")
-    for n in names:  # bad names fail here, before any run
-        load_scenario(n)
+    speeds = _speed_list(args.speeds)
+    for n in names:  # bad names, overrides and speeds fail here, before any run
+        base = load_scenario(n, args.overrides)
+        for v in speeds:
+            with_overrides(base, speed_overrides(base, v))
     gp = None if args.gp is None else Path(args.gp)
     if gp is not None and not gp.is_file():
         raise UsageError(f"--gp {gp}: no such file")
@@ -232,12 +259,13 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
 
     def report(log: Any) -> None:
         if not args.quiet:
-            print(f"  {log.scenario} seed {log.seed}: {log.samples} samples ({log.outcome})",
+            print(f"  {log.scenario} at {log.speed_mps:g} m/s, seed {log.seed}: "
+                  f"{log.samples} samples ({log.outcome})",
                   file=sys.stderr, flush=True)  # fmt: skip
 
     samples, logs = collect_on_policy(
         names, seeds, plant=args.plant, use_gp=gp is not None, gp_path=gp,
-        stride=args.stride or 4, on_run=report,
+        stride=args.stride or 4, overrides=args.overrides, speeds=speeds, on_run=report,
     )  # fmt: skip
     if len(samples) > args.samples:  # an even random subset, in time order
         keep = np.sort(
@@ -250,6 +278,8 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
         "policy": names,
         "seeds": seeds,
         "gp": None if gp is None else gp.name,
+        "overrides": list(args.overrides),
+        "speeds": speeds,
         "stride": args.stride or 4,
         "command": _command_line("collect", argv),
         "wall_s": round(wall, 3),

@@ -99,6 +99,7 @@ class PolicyRunLog:
     """What one closed-loop run gave (JSON-ready via ``dataclasses.asdict``)."""
 
     scenario: str
+    speed_mps: float  # the run's cruise speed [m/s]
     seed: int
     samples: int
     training_wheel_samples: int
@@ -127,18 +128,24 @@ def collect_on_policy(
     gp_path: Path | None = None,
     stride: int = 4,
     overrides: Sequence[str] = (),
+    speeds: Sequence[float] = (),
     on_run: Callable[[PolicyRunLog], None] | None = None,
 ) -> tuple[Samples, list[PolicyRunLog]]:
     """Run every scenario of ``scenarios`` (built-in names or files) with every seed and
     return the pooled samples and one log per run. ``use_gp`` / ``gp_path``: the
-    controller that drives (no GP by default: the first round of data aggregation)."""
+    controller that drives (no GP by default: the first round of data aggregation).
+    ``speeds`` [m/s]: run each scenario at each of these speeds instead of its own
+    (``scenarios.spec.speed_overrides``: a line reference is scaled with it)."""
     from scenarios.runner import RunOptions, run_scenario
-    from scenarios.spec import load_scenario
+    from scenarios.spec import load_scenario, speed_overrides, with_overrides
 
     parts: list[Samples] = []
     logs: list[PolicyRunLog] = []
+    runs = []
     for name in scenarios:
-        spec = load_scenario(name, overrides)
+        base = load_scenario(name, overrides)
+        runs += [with_overrides(base, speed_overrides(base, v)) for v in speeds] or [base]
+    for spec in runs:
         for seed in seeds:
             wrapped: list[SamplingPlant] = []
 
@@ -157,6 +164,7 @@ def collect_on_policy(
                 parts.append(s)
             log = PolicyRunLog(
                 scenario=spec.name,
+                speed_mps=spec.vehicle.speed_mps,
                 seed=int(seed),
                 samples=0 if s is None else len(s),
                 training_wheel_samples=0 if s is None else int(s.training_wheel.sum()),

@@ -8,7 +8,8 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
     plant        str    "analytic" | "twin"; ``--plant`` overrides it        (default "analytic")
     duration_s*  float  simulated time [s], > 0
 
-    [vehicle]    speed_mps*         float  cruise speed set-point [m/s], > 0
+    [vehicle]    speed_mps*         float  cruise speed set-point [m/s], > 0; with a line
+                                           reference it must equal |(vx, vy)|
     [start]      x, y               float  rear contact point C2 [m]                   (0, 0)
                  yaw_deg            float  heading [deg]                                (0)
                  mode               str    "two-wheel" | "four-wheel"          ("two-wheel")
@@ -90,7 +91,9 @@ REFERENCE_KINDS: tuple[str, ...] = ("line", "free")
 
 # ControllerConfig fields held in radians: in a scenario file they carry a unit suffix.
 # (A test checks that every field commented "[rad...]" in control/config.py is listed.)
-ANGLE_FIELDS: frozenset[str] = frozenset({"steer_max", "roll_ki_band"})  # given as <name>_deg
+ANGLE_FIELDS: frozenset[str] = frozenset(
+    {"steer_max", "roll_ki_band", "bem_yaw_limit"}
+)  # given as <name>_deg
 ANGLE_RATE_FIELDS: frozenset[str] = frozenset(
     {"steer_rate_max", "plan_roll_rate_max"}
 )  # given as <name>_deg_s
@@ -115,6 +118,11 @@ _NONNEGATIVE_CONTROLLER = frozenset(
      "tie_break_width", "tie_break_fraction"}
 )  # fmt: skip
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+# a line scenario's vehicle.speed_mps may differ from |(vx, vy)| by this fraction (round-off
+# of a speed written out by hand, e.g. 2.2627417 for 1.6 sqrt 2)
+LINE_SPEED_RTOL = 1e-3
 
 
 class ScenarioError(ValueError):
@@ -476,6 +484,17 @@ def parse_scenario(
     if (goal is None) == (reference is None):
         got = "both" if goal is not None else "neither"
         raise ScenarioError(f"{where}: give exactly one of [goal] and [reference], got {got}")
+    if reference is not None and reference.kind == "line":
+        # The truck tracks the line, so it moves at the line's speed; a different cruise
+        # speed would only leave a steady along-track error (the speed loop's
+        # v = |v_d| + k e_along settles where k e_along = v - |v_d|).
+        line_speed = math.hypot(reference.vx, reference.vy)
+        if abs(vehicle.speed_mps - line_speed) > LINE_SPEED_RTOL * line_speed:
+            raise ScenarioError(
+                f"{where}: vehicle.speed_mps {vehicle.speed_mps:g} must equal the line's "
+                f"speed |(reference.vx, reference.vy)| = {line_speed:.4g} m/s; to drive the "
+                f"line at V, set reference.vx and reference.vy to V times its direction"
+            )
 
     raw_obs = top.raw("obstacles", [])
     if not isinstance(raw_obs, list):
@@ -851,6 +870,18 @@ def with_overrides(spec: ScenarioSpec, overrides: typing.Iterable[str]) -> Scena
     touched = apply_overrides(data, overrides)
     new = parse_scenario(data, _where(spec), override_keys=touched)
     return dataclasses.replace(new, source=spec.source)
+
+
+def speed_overrides(spec: ScenarioSpec, speed_mps: float) -> list[str]:
+    """``--set`` overrides that run ``spec`` at ``speed_mps`` [m/s]: the cruise speed, and
+    for a line reference its velocity scaled to that speed along the same direction (the
+    truck tracks the line, so the two must agree)."""
+    out = [f"vehicle.speed_mps={float(speed_mps)!r}"]
+    r = spec.reference
+    if r is not None and r.kind == "line":
+        scale = float(speed_mps) / math.hypot(r.vx, r.vy)
+        out += [f"reference.vx={r.vx * scale!r}", f"reference.vy={r.vy * scale!r}"]
+    return out
 
 
 # --------------------------------------------------------------------------- writing

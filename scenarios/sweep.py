@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from scenarios import results
-from scenarios.spec import ScenarioError, ScenarioSpec, with_overrides
+from scenarios.spec import ScenarioError, ScenarioSpec, speed_overrides, with_overrides
 
 # Paper Table II (scenario A, i7-9700): H -> values.
 PAPER_TABLE_II: dict[int, dict[str, float]] = {
@@ -223,11 +223,7 @@ def sweep(
             # Validate every combination before starting any run (fail fast, exit 2).
             spec_hv = with_overrides(
                 spec,
-                [
-                    f"controller.horizon={int(h)}",
-                    f"vehicle.speed_mps={float(v)!r}",
-                    f"plant={plant}",
-                ],
+                [f"controller.horizon={int(h)}", *speed_overrides(spec, v), f"plant={plant}"],
             )
             for s in seeds:
                 options = {
@@ -496,7 +492,7 @@ def _with_plots(
         for v in speeds:
             runs = {f"H = {h}": tr for h in horizons if (tr := load(h, v)) is not None}
             if runs:
-                spec_v = with_overrides(spec, [f"vehicle.speed_mps={float(v)!r}"])
+                spec_v = with_overrides(spec, speed_overrides(spec, v))
                 paths.append(
                     plot_comparison(
                         out / f"compare-v{v:g}.png",

@@ -111,6 +111,32 @@ def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
     assert offset(20.0) < 0.1 * without
 
 
+def test_yaw_rate_integral_makes_the_truck_turn_as_planned(_run) -> None:
+    """controller.bem_yaw_ki: at 1.5 m/s the BEM's map from planned yaw rate to roll is off
+    on the twin (the GP is thin there) and, holding that roll, the truck turned right at
+    ~1/3 of the planned rate. With the integral the realised rate follows the plan, and the
+    goal is reached."""
+
+    def run(ki: float):  # type: ignore[no-untyped-def]
+        _, rec = _run("twin-obstacle", 1, "vehicle.speed_mps=1.5", "duration_s=35",
+                      f"controller.bem_yaw_ki={ki}", gp=True)  # fmt: skip
+        tr = rec.trajectory
+        # steady turning: roll at its target, a clear planned turn, after the first dodge
+        steady = (
+            (tr["t"] > 5.0)
+            & (np.abs(tr["roll"] - tr["roll_target"]) < math.radians(0.5))
+            & (np.abs(tr["u_yaw_plan"]) > 0.1)
+        )
+        shortfall = 1.0 - tr["yaw_rate"][steady] / tr["u_yaw_plan"][steady]
+        return rec.summary, float(np.median(np.abs(shortfall)))
+
+    s_off, off = run(0.0)
+    s_on, on = run(0.5)
+    assert off > 0.3  # the defect this is for
+    assert on < 0.5 * off
+    assert s_on["reached_goal"] and not s_on["collided"] and not s_on["rolled_over"]
+
+
 def test_a_run_and_the_same_seed_in_a_parallel_sweep_are_the_same_run(tmp_path, _run) -> None:
     """Both use one BLAS thread throughout (GP factors and products summed alike), so the
     20-seed tables describe exactly the runs `skistunt run --seed N` gives."""

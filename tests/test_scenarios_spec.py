@@ -18,6 +18,7 @@ from scenarios.spec import (
     obstacles,
     ramp,
     spec_to_toml,
+    speed_overrides,
     start_pose,
     with_overrides,
 )
@@ -179,6 +180,25 @@ def test_goal_xor_reference(tmp_path: Path) -> None:
     assert "exactly one" in error_of(tmp_path, both)
     neither = GOOD.replace("[goal]\nx = 10.0\ny = 10.0", "")
     assert "exactly one" in error_of(tmp_path, neither)
+
+
+def test_a_line_is_driven_at_its_own_speed(tmp_path: Path) -> None:
+    """A cruise speed other than the line's would leave a steady along-track error, so the
+    file must say one speed; the built-in lines do (paper-d, twin-slalom at 1.6 sqrt 2)."""
+    line = GOOD.replace("[goal]\nx = 10.0\ny = 10.0", "[reference]\nvx = 1.5\nvy = 2.0")
+    assert load_scenario(str(write(tmp_path, line))).reference.vx == 1.5  # |v| = 2.5
+    msg = error_of(tmp_path, line, ["vehicle.speed_mps=2.8"])
+    assert "vehicle.speed_mps 2.8" in msg and "2.5 m/s" in msg and "reference.vx" in msg
+    faster = load_scenario(
+        "twin-slalom", ["vehicle.speed_mps=2.8", "reference.vx=1.979899", "reference.vy=1.979899"]
+    )
+    assert faster.vehicle.speed_mps == 2.8
+    # what sweep --speeds uses: the line scaled along its own direction
+    slalom = load_scenario("twin-slalom")
+    at = with_overrides(slalom, speed_overrides(slalom, 2.8))
+    assert math.hypot(at.reference.vx, at.reference.vy) == pytest.approx(2.8, rel=1e-12)
+    assert at.reference.vx == pytest.approx(at.reference.vy, rel=1e-12)
+    assert speed_overrides(load_scenario("paper-a"), 3.0) == ["vehicle.speed_mps=3.0"]
 
 
 def test_start_and_goal_inside_obstacle(tmp_path: Path) -> None:
