@@ -98,6 +98,9 @@ class InitiationPlan:
     lift_speed_ramp: float = 1.0
     max_lift_speed: float = 5.5
     lift_detect_roll: float = math.radians(3.0)  # [rad] above -phi_G
+    # [s] on four wheels the truck holds its heading until then: a ramp lies on the straight
+    # path from the start (scenarios.spec.ramp), and a turn toward a goal would miss it
+    straight_until_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -186,6 +189,8 @@ class SkiStuntController:
         self._speed_cmd_prev: float | None = None  # [m/s] for the braking limit
         self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
         self._bem_yaw_corr = 0.0  # [rad] the yaw-rate integral's BEM correction (bem_yaw_ki)
+        self._chords: list[tuple[float, float]] = []  # obstacle chords along the line (cache)
+        self._chords_key: tuple[float, float, float, float] | None = None
         self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
         self._last_goal_side = 0.0
         self._initiate_t0: float | None = None  # [s] when the sharp turn began
@@ -235,7 +240,9 @@ class SkiStuntController:
         Line: pure pursuit of the point ``lookahead_s`` x v ahead of the truck's projection
         on the line (the time-parametrised reference point may be far ahead or behind),
         turning at the limit while that point is behind."""
-        if ref.kind == "free":
+        if ref.kind == "free" or (
+            self._phase == "four-wheel" and t < self.initiation.straight_until_s
+        ):
             return 0.0
         # plain floats: this runs H times per 20 ms cycle
         px, py = float(pos[0]), float(pos[1])
@@ -247,6 +254,7 @@ class SkiStuntController:
             ux, uy = vx / norm, vy / norm
             ox, oy = ref.origin
             ahead_s = (px - ox) * ux + (py - oy) * uy + self.cfg.lookahead_s * speed
+            ahead_s = self._past_obstacles(ox, oy, ux, uy, ahead_s)
             tx, ty = ox + ahead_s * ux, oy + ahead_s * uy
         dx, dy = tx - px, ty - py
         dist = max(math.hypot(dx, dy), 1e-6)
@@ -287,6 +295,34 @@ class SkiStuntController:
             kappa = side * max(kappa_left if side > 0 else kappa_right, 1e-6)
         self._last_goal_side = side  # the side chosen at this state, for the hysteresis
         return speed * min(max(kappa, -kappa_right), kappa_left)
+
+    def _past_obstacles(self, ox: float, oy: float, ux: float, uy: float, s: float) -> float:
+        """The pursuit point's arc length ``s`` [m] along the line (origin o, unit direction
+        u), moved past the far end of any obstacle chord it falls in: the chord of an
+        obstacle of radius rho (+ buffer + footprint) whose centre is d_perp < rho off the
+        line is s_c +- sqrt(rho^2 - d_perp^2). Aiming INTO an obstacle on the line made the
+        truck circle it, the pursuit and the barrier taking turns (twin-slalom at 1.5 m/s).
+        Only the barrier's obstacles count: without barriers the nominal law ignores them."""
+        for lo, hi in self._line_chords_sorted(ox, oy, ux, uy):
+            if lo < s < hi:
+                s = hi
+        return s
+
+    def _line_chords_sorted(
+        self, ox: float, oy: float, ux: float, uy: float
+    ) -> list[tuple[float, float]]:
+        key = (ox, oy, ux, uy)
+        if self._chords_key != key:
+            chords = []
+            for ob in self.obstacles:
+                rho = ob.radius + ob.buffer
+                wx, wy = ob.x - ox, ob.y - oy
+                along, perp = wx * ux + wy * uy, wx * uy - wy * ux
+                if abs(perp) < rho:
+                    half = math.sqrt(rho * rho - perp * perp)
+                    chords.append((along - half, along + half))
+            self._chords, self._chords_key = sorted(chords), key
+        return self._chords
 
     def _approach_side(
         self, px: float, py: float, yaw: float, tx: float, ty: float, k_left: float, k_right: float
@@ -699,8 +735,14 @@ class SkiStuntController:
         if self._phase == "balance" and cfg.bem_yaw_ki > 0:
             if u_yaw_last is not None and abs(state.roll - self._roll_e_prev) < cfg.roll_ki_band:
                 step = cfg.bem_yaw_ki * speed / p.gravity * (state.yaw_rate - u_yaw_last) * cfg.dt
-                lim = cfg.bem_yaw_limit
-                self._bem_yaw_corr = min(max(self._bem_yaw_corr + step, -lim), lim)
+                # anti-windup at the band's edge too: a target clipped there cannot lean
+                # further, so the correction may not grow past it (it would linger, wrong, once
+                # the plan leaves the edge)
+                target = roll_e + self._bem_yaw_corr + step
+                inward = step * (target - 0.5 * (band[0] + band[1])) < 0
+                if band[0] <= target <= band[1] or inward:
+                    lim = cfg.bem_yaw_limit
+                    self._bem_yaw_corr = min(max(self._bem_yaw_corr + step, -lim), lim)
             roll_e += self._bem_yaw_corr
         if self._phase == "balance":
             # The plan's yaw rate keeps the nominal BEM inside the band; the GP's term can push

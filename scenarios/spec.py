@@ -990,9 +990,17 @@ def initiation_plan(spec: ScenarioSpec) -> Any:
     from control.controller import InitiationPlan
 
     ini = spec.initiation
+    straight_until = 0.0
+    rp = ramp(spec)
+    if rp is not None:
+        # until the rear axle is past the ramp's far end (+ 1 m), at the start speed (or
+        # half the cruise speed when the truck starts from rest)
+        to_end = math.hypot(rp.x - spec.start.x, rp.y - spec.start.y) + rp.length + 1.0
+        straight_until = to_end / max(spec.start_speed_mps, 0.5 * spec.vehicle.speed_mps)
     return InitiationPlan(
         kind=ini.kind,
         start_s=ini.start_s,
         steer=math.radians(ini.steer_deg),
         handover_roll=math.radians(ini.handover_roll_deg),
+        straight_until_s=straight_until,
     )

@@ -31,7 +31,7 @@ def run_builtin(tmp_path: Path) -> Callable[..., tuple[Any, Any]]:
         opts = RunOptions(
             plant=plant,
             seed=seed,
-            out_dir=tmp_path / f"{name}-{next(counter)}",
+            out_dir=tmp_path / f"{Path(name).stem}-{next(counter)}",  # a name or a file
             use_cbf=cbf,
             use_gp=gp is not None,
             gp_path=gp,

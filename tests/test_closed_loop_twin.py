@@ -7,6 +7,7 @@ GP included); the 20-seed table is a CLI sweep: ``skistunt sweep twin-obstacle -
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -130,11 +131,25 @@ def test_yaw_rate_integral_makes_the_truck_turn_as_planned(_run) -> None:
         shortfall = 1.0 - tr["yaw_rate"][steady] / tr["u_yaw_plan"][steady]
         return rec.summary, float(np.median(np.abs(shortfall)))
 
-    s_off, off = run(0.0)
+    _, off = run(0.0)
     s_on, on = run(0.5)
     assert off > 0.3  # the defect this is for
     assert on < 0.5 * off
     assert s_on["reached_goal"] and not s_on["collided"] and not s_on["rolled_over"]
+
+
+def test_a_ramp_start_toward_a_goal_holds_the_heading_onto_the_ramp(_run) -> None:
+    """The ramp lies on the straight path from the start (scenarios.spec.ramp). With the
+    goal off to the left the truck must not turn toward it on four wheels: it drives onto
+    the ramp, lifts off, and then turns on two wheels to the goal."""
+    variant = Path(__file__).parents[1] / "scenarios" / "variants" / "twin-goal-left.toml"
+    spec, rec = _run(str(variant), 1, gp=True)
+    tr = rec.trajectory
+    before = tr["t"] < spec.initiation.start_s
+    assert np.max(np.abs(tr["yaw"][before] - tr["yaw"][0])) < math.radians(2.0)
+    assert tr["two_wheel"][tr["t"] > spec.initiation.start_s + 1.5].any()  # it lifted
+    s = rec.summary
+    assert s["reached_goal"] and not s["collided"] and not s["rolled_over"]
 
 
 def test_a_run_and_the_same_seed_in_a_parallel_sweep_are_the_same_run(tmp_path, _run) -> None:

@@ -72,3 +72,33 @@ def test_turn_miss_distance_is_how_close_the_limit_turn_passes() -> None:
     circle = np.column_stack([r * np.sin(th), -r + r * np.cos(th)])
     best = np.min(np.hypot(circle[:, 0] - gx, circle[:, 1] - gy))
     assert turn_miss_distance(0, 0, 0, gx, gy, r, -1.0) == pytest.approx(best, abs=2e-5)
+
+
+def _controller_with(obstacles, use_cbf: bool = True):  # type: ignore[no-untyped-def]
+    from control.config import ControllerConfig
+    from control.controller import SkiStuntController
+    from control.params import TruckParams
+    from twin.interface import Obstacle
+
+    obs = tuple(Obstacle(x=x, y=y, radius=r, buffer=b) for x, y, r, b in obstacles)
+    return SkiStuntController(TruckParams(), ControllerConfig(use_cbf=use_cbf), obs)
+
+
+def test_line_pursuit_point_is_moved_past_an_obstacle_on_the_line() -> None:
+    """A pursuit point inside an obstacle's chord of the line goes to the chord's far end
+    (the chord of radius rho at perpendicular offset d: +-sqrt(rho^2 - d^2) about the foot)."""
+    ctl = _controller_with([(10.0, 0.0, 2.0, 0.5), (10.0, 5.0, 1.0, 0.0)])
+    assert ctl._past_obstacles(0.0, 0.0, 1.0, 0.0, 9.0) == pytest.approx(12.5)
+    assert ctl._past_obstacles(0.0, 0.0, 1.0, 0.0, 5.0) == 5.0  # before the chord
+    assert ctl._past_obstacles(0.0, 0.0, 1.0, 0.0, 13.0) == 13.0  # past it
+    # an obstacle 2.4 m off the line with rho = 2.5 cuts a chord of half length 0.7
+    off = _controller_with([(10.0, 2.4, 2.0, 0.5)])
+    assert off._past_obstacles(0.0, 0.0, 1.0, 0.0, 10.5) == pytest.approx(10.7)
+    # overlapping chords are passed in turn, along a diagonal line too
+    pair = _controller_with([(10.0, 10.0, 2.0, 0.0), (12.5, 12.5, 2.0, 0.0)])
+    u = 1.0 / math.sqrt(2.0)
+    far = pair._past_obstacles(0.0, 0.0, u, u, 14.5)
+    assert far == pytest.approx(math.hypot(12.5, 12.5) + 2.0)
+    # without barriers the nominal law knows no obstacles
+    bare = _controller_with([(10.0, 0.0, 2.0, 0.5)], use_cbf=False)
+    assert bare._past_obstacles(0.0, 0.0, 1.0, 0.0, 9.0) == 9.0
