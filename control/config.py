@@ -116,6 +116,12 @@ class ControllerConfig:
     goal_tolerance: float = 0.5  # [m]
     plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
     speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
+    # [m/s^2] and may brake this much more: the plan's u_v below the speed loop's is then
+    # applied (speed command + (u_v - u_v,nom) / speed_gain, still within
+    # speed_cmd_rate_max), so an obstacle barrier can slow the truck where no turn clears.
+    # 1.3 + speed_band = speed_cmd_rate_max. 0: the planned u_v only shapes the MPC's own
+    # prediction (the paper holds v constant).
+    brake_band: float = 1.3
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
     tie_break_fraction: float = 1.0  # left bias, as a fraction of the BEM yaw-rate bound
     # [m] an obstacle to be passed on its left is seen by the barrier as a larger disc whose

@@ -187,6 +187,7 @@ class SkiStuntController:
         self._bem_offset = 0.0
         self._phase: Phase = "balance"
         self._speed_cmd_prev: float | None = None  # [m/s] for the braking limit
+        self._speed_cmd_applied: float | None = None  # [m/s] after the barrier's braking
         self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
         self._bem_yaw_corr = 0.0  # [rad] the yaw-rate integral's BEM correction (bem_yaw_ki)
         self._chords: list[tuple[float, float]] = []  # obstacle chords along the line (cache)
@@ -712,6 +713,7 @@ class SkiStuntController:
             slack_weight=cfg.slack_weight,
             roll_band=band,
             speed_band=cfg.speed_band,
+            brake_band=cfg.brake_band,
             u_yaw_prev=float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]),
             u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
         )
@@ -728,6 +730,14 @@ class SkiStuntController:
             plan = u_bar
             slacks = np.zeros(len(self.obstacles) * h)
         u_plan = plan[0]
+        if cfg.brake_band > 0 and result.status in SOLUTION_STATUSES:
+            # the barrier's braking, through the speed servo (v_cmd = v + u_v / speed_gain),
+            # within the braking limit of the speed command
+            brake = min(float(u_plan[0] - u_nom[0, 0]), 0.0) / cfg.speed_gain
+            if brake < 0:
+                prev = self._speed_cmd_applied if self._speed_cmd_applied is not None else speed_cmd
+                speed_cmd = max(speed_cmd + brake, prev - cfg.speed_cmd_rate_max * cfg.dt)
+        self._speed_cmd_applied = speed_cmd
 
         # BEM from the plan (line 6) and its rates along the plan
         steer_plan = self._steer_command(state, float(u_plan[1]), speed, rate_limited=False).steer

@@ -114,7 +114,7 @@ _POSITIVE_CONTROLLER = frozenset(
      "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max"}
 )  # fmt: skip
 _NONNEGATIVE_CONTROLLER = frozenset(
-    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band",
+    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band", "brake_band",
      "tie_break_width", "tie_break_fraction"}
 )  # fmt: skip
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")

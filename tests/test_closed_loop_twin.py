@@ -113,14 +113,14 @@ def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
 
 
 def test_yaw_rate_integral_makes_the_truck_turn_as_planned(_run) -> None:
-    """controller.bem_yaw_ki: at 1.5 m/s the BEM's map from planned yaw rate to roll is off
-    on the twin (the GP is thin there) and, holding that roll, the truck turned right at
-    ~1/3 of the planned rate. With the integral the realised rate follows the plan, and the
-    goal is reached."""
+    """controller.bem_yaw_ki: at 1.5 m/s the nominal BEM's map from planned yaw rate to roll
+    is off on the twin (the leaning tyres turn the truck at zero steer), and, holding that
+    roll, the truck turned at ~2/3 of the planned rate and took ~28 s to the goal. With the
+    integral the realised rate follows the plan. (No GP here: the mechanism, not the model.)"""
 
     def run(ki: float):  # type: ignore[no-untyped-def]
         _, rec = _run("twin-obstacle", 1, "vehicle.speed_mps=1.5", "duration_s=35",
-                      f"controller.bem_yaw_ki={ki}", gp=True)  # fmt: skip
+                      f"controller.bem_yaw_ki={ki}")  # fmt: skip
         tr = rec.trajectory
         # steady turning: roll at its target, a clear planned turn, after the first dodge
         steady = (
@@ -131,11 +131,12 @@ def test_yaw_rate_integral_makes_the_truck_turn_as_planned(_run) -> None:
         shortfall = 1.0 - tr["yaw_rate"][steady] / tr["u_yaw_plan"][steady]
         return rec.summary, float(np.median(np.abs(shortfall)))
 
-    _, off = run(0.0)
+    s_off, off = run(0.0)
     s_on, on = run(0.5)
-    assert off > 0.3  # the defect this is for
+    assert off > 0.2  # the defect this is for
     assert on < 0.5 * off
     assert s_on["reached_goal"] and not s_on["collided"] and not s_on["rolled_over"]
+    assert s_on["two_wheel_s"] < s_off["two_wheel_s"]  # it arrives sooner
 
 
 def test_a_ramp_start_toward_a_goal_holds_the_heading_onto_the_ramp(_run) -> None:

@@ -235,3 +235,37 @@ def test_mpc_qp_same_solution_both_backends(h: int, n_obs: int) -> None:
         assert a.status == b.status == "solved"
         np.testing.assert_allclose(a.z, b.z, atol=1e-4)
     assert fast.n_builds == 1
+
+
+def test_brake_band_lets_the_barrier_slow_down_instead_of_using_slack() -> None:
+    """Obstacle dead ahead and close, the yaw rate held near 0 (a narrow BEM band): no turn
+    clears it. With the braking room the plan brakes (u_v below the speed loop's, at most
+    brake_band more) and needs less slack; without it u_v stays in the speed band."""
+    from dataclasses import replace
+
+    m = RollLoopModel(kp=35, kd=12, k_gravity=42.8, k_steer=4.36, gravity=9.81)
+    h = 5
+    u_nom = np.zeros((h, 2))
+    ref = np.array([[2.5 * 0.02 * (k + 1), 0.0, 0.0, 2.5, 0.0, 0.0] for k in range(h)])
+    base = MpcProblem(
+        dt=0.02, s0=np.array([0.0, 0.0, 2.5, 0.0, 0.0, 0.0]), u_bar=u_nom.copy(), u_nom=u_nom,
+        ref=ref, accel_offset=np.zeros((h, 2)), roll_model=m,
+        obstacles=(MpcObstacle(4.0, 0.0, 2.5),), gains=HocbfGains.from_poles(1.0, 2.0),
+        w_state=np.array([20, 20, 20, 10, 10, 10.0]), w_input=np.array([5, 5.0]),
+        slack_weight=1e4, roll_band=(-0.005, 0.005), speed_band=0.2,
+    )  # fmt: skip
+    shape = mpc_shape(h, 1)
+    solver = ClarabelQP(shape)
+
+    def solve(brake: float) -> tuple[np.ndarray, float]:
+        data, _ = build_mpc_qp(replace(base, brake_band=brake))
+        res = solver.solve(data)
+        assert res.status == "solved"
+        return res.z[: 2 * h].reshape(h, 2), float(np.sum(res.z[2 * h :]))
+
+    plan0, slack0 = solve(0.0)
+    plan1, slack1 = solve(1.3)
+    assert slack0 > 0  # without braking the barrier cannot be met
+    assert np.all(plan0[:, 0] >= -0.2 - 1e-6)
+    assert plan1[0, 0] < -0.2 - 1e-3 and np.all(plan1[:, 0] >= -1.5 - 1e-6)
+    assert slack1 < slack0
