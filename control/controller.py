@@ -511,6 +511,30 @@ class SkiStuntController:
             return ob.x, ob.y, rho
         return cx, cy, r
 
+    def _bem_yaw_correction(
+        self,
+        state: TruckState,
+        roll_e: float,
+        u_yaw_last: float | None,
+        band: tuple[float, float],
+        speed: float,
+    ) -> float:
+        """[rad] The yaw-rate integral's correction of the BEM target (``bem_yaw_ki``):
+        d(delta)/dt = ki (v / g) (yaw_rate - u_yaw of last cycle's target), integrated while
+        the roll is within ``roll_ki_band`` of that target, within +-``bem_yaw_limit``."""
+        cfg = self.cfg
+        if u_yaw_last is not None and abs(state.roll - self._roll_e_prev) < cfg.roll_ki_band:
+            step = cfg.bem_yaw_ki * speed / self.p.gravity * (state.yaw_rate - u_yaw_last) * cfg.dt
+            # anti-windup at the band's edge too: a target clipped there cannot lean further,
+            # so the correction may not grow past it (it would linger, wrong, once the plan
+            # leaves the edge)
+            target = roll_e + self._bem_yaw_corr + step
+            inward = step * (target - 0.5 * (band[0] + band[1])) < 0
+            if band[0] <= target <= band[1] or inward:
+                lim = cfg.bem_yaw_limit
+                self._bem_yaw_corr = min(max(self._bem_yaw_corr + step, -lim), lim)
+        return self._bem_yaw_corr
+
     def _roll_residual(self, state: TruckState, steer: float, around: float):
         """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady
         (roll_rate = steer_rate = 0) at the planned steer: ONE GP query at ``around`` (the
@@ -718,7 +742,7 @@ class SkiStuntController:
             u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
         )
         # the yaw rate the target of the last cycle was computed for (bem_yaw_ki)
-        u_yaw_last = float(self._plan[0, 1]) if self._have_plan else None
+        u_yaw_last = problem.u_yaw_prev if self._have_plan else None
         data, lin = build_mpc_qp(problem)
         result = self.solver.solve(data)
         n_u = 2 * h
@@ -742,19 +766,9 @@ class SkiStuntController:
         # BEM from the plan (line 6) and its rates along the plan
         steer_plan = self._steer_command(state, float(u_plan[1]), speed, rate_limited=False).steer
         roll_e, bem_it = self._bem(state, float(u_plan[1]), steer_plan)
-        if self._phase == "balance" and cfg.bem_yaw_ki > 0:
-            if u_yaw_last is not None and abs(state.roll - self._roll_e_prev) < cfg.roll_ki_band:
-                step = cfg.bem_yaw_ki * speed / p.gravity * (state.yaw_rate - u_yaw_last) * cfg.dt
-                # anti-windup at the band's edge too: a target clipped there cannot lean
-                # further, so the correction may not grow past it (it would linger, wrong, once
-                # the plan leaves the edge)
-                target = roll_e + self._bem_yaw_corr + step
-                inward = step * (target - 0.5 * (band[0] + band[1])) < 0
-                if band[0] <= target <= band[1] or inward:
-                    lim = cfg.bem_yaw_limit
-                    self._bem_yaw_corr = min(max(self._bem_yaw_corr + step, -lim), lim)
-            roll_e += self._bem_yaw_corr
         if self._phase == "balance":
+            if cfg.bem_yaw_ki > 0:
+                roll_e += self._bem_yaw_correction(state, roll_e, u_yaw_last, band, speed)
             # The plan's yaw rate keeps the nominal BEM inside the band; the GP's term can push
             # the equilibrium past its edge. Never aim the roll law outside the safe set.
             roll_e = min(max(roll_e, band[0]), band[1])

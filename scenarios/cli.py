@@ -23,6 +23,7 @@ import argparse
 import contextlib
 import importlib
 import json
+import math
 import os
 import sys
 import time
@@ -288,7 +289,9 @@ def _print_recording(out_dir: Path, summary: dict[str, Any] | None, stream: Any)
         print(f"snapshot: {out_dir / png}", file=stream)
 
 
-def _parse_list(text: str | None, kind: type, flag: str) -> list[Any] | None:
+def parse_number_list(text: str | None, kind: type, flag: str) -> list[Any] | None:
+    """``"1,5, 10"`` -> [1, 5, 10] (``kind`` int or float); None for None; a one-line
+    ``UsageError`` naming ``flag`` for anything else."""
     if text is None:
         return None
     try:
@@ -300,17 +303,24 @@ def _parse_list(text: str | None, kind: type, flag: str) -> list[Any] | None:
     return values
 
 
+def parse_speeds(text: str | None, flag: str = "--speeds") -> list[float] | None:
+    """:func:`parse_number_list` of speeds [m/s], each finite and > 0."""
+    speeds = parse_number_list(text, float, flag)
+    bad = [v for v in speeds or () if not (math.isfinite(v) and v > 0.0)]
+    if bad:
+        raise UsageError(f"{flag}: every speed must be finite and > 0 [m/s], got {bad[0]:g}")
+    return speeds
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from scenarios.sweep import sweep
 
     spec = load_scenario(args.scenario, _overrides(args))
     _check_gp(args)
-    horizons = _parse_list(args.horizons, int, "--horizons")
-    speeds = _parse_list(args.speeds, float, "--speeds")
+    horizons = parse_number_list(args.horizons, int, "--horizons")
+    speeds = parse_speeds(args.speeds)
     if horizons and min(horizons) < 1:
         raise UsageError(f"--horizons: every horizon must be >= 1, got {min(horizons)}")
-    if speeds and min(speeds) <= 0:
-        raise UsageError(f"--speeds: every speed must be > 0, got {min(speeds)}")
     if args.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     if args.jobs < 1:

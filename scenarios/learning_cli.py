@@ -5,11 +5,15 @@
 ``skistunt: error: FILE: problem`` on stderr, no traceback, nothing unpickled)::
 
     skistunt collect --plant twin|analytic --samples N --seed S [--randomize]
-                     [--features causal|causal_no_rate|paper] [--nominal simplified|extended]
-                     [--stride K] [--episode-s T] [--quiet] --out FILE.npz
-    skistunt train DATA.npz --out MODEL.npz [--features ...] [--nominal ...]
+                     [--features causal|causal_no_rate|causal_body|paper]
+                     [--nominal simplified|extended] [--stride K] [--episode-s T]
+                     [--quiet] --out FILE.npz
+    skistunt collect --policy SCENARIO[,SCENARIO...] [--runs N] [--gp MODEL.npz]
+                     [--speeds V[,V...]] [--set KEY=VALUE ...] [--samples N] [--seed S]
+                     [--stride K] [--quiet] --out FILE.npz      (on-policy: scenarios.onpolicy)
+    skistunt train DATA.npz [DATA.npz ...] --out MODEL.npz [--features ...] [--nominal ...]
                    [--max-samples N] [--holdout DATA2.npz] [--seed S] [--store-factors]
-                   [--keep-training-wheel] [--quiet]
+                   [--keep-training-wheel] [--hyperparameters-from MODEL.npz] [--quiet]
     skistunt evaluate MODEL.npz DATA.npz [--json] [--include-training-wheel]
 
 ``train`` writes MODEL.npz and MODEL.report.json (hyperparameters in physical units, held-out
@@ -37,12 +41,10 @@ from typing import Any
 
 import numpy as np
 
+from scenarios.cli import UsageError, parse_speeds
+
 PROG = "skistunt"
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
-
-
-class UsageError(Exception):
-    """Bad command-line input (exit 2)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -213,22 +215,6 @@ def _print_residual_sizes(ds: Any) -> None:
         print(f"  {name:8s} rms measured {m:8.4f}   rms residual {r:8.4f}")
 
 
-def _speed_list(text: str | None) -> list[float]:
-    """``--speeds 1.5,2`` -> [1.5, 2.0]; each finite and > 0."""
-    if text is None:
-        return []
-    out = []
-    for part in text.split(","):
-        try:
-            v = float(part)
-        except ValueError:
-            raise UsageError(f"--speeds: {part.strip()!r} is not a number") from None
-        if not (math.isfinite(v) and v > 0.0):
-            raise UsageError(f"--speeds: {part.strip()} must be a finite speed > 0 [m/s]")
-        out.append(v)
-    return out
-
-
 def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> int:
     """``collect --policy``: samples along closed-loop scenario runs -> data set (.npz)."""
     from dataclasses import asdict
@@ -236,17 +222,13 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
     from learning.dataset import make_dataset
     from learning.io import save_dataset
     from scenarios.excitation import model_file_hash, nominal_params_for
-    from scenarios.onpolicy import collect_on_policy
-    from scenarios.spec import load_scenario, speed_overrides, with_overrides
+    from scenarios.onpolicy import collect_on_policy, policy_specs
 
     names = [n.strip() for n in args.policy.split(",") if n.strip()]
     if not names:
         raise UsageError("--policy: give at least one scenario name or file")
-    speeds = _speed_list(args.speeds)
-    for n in names:  # bad names, overrides and speeds fail here, before any run
-        base = load_scenario(n, args.overrides)
-        for v in speeds:
-            with_overrides(base, speed_overrides(base, v))
+    speeds = parse_speeds(args.speeds) or []
+    specs = policy_specs(names, args.overrides, speeds)  # bad input fails before any run
     gp = None if args.gp is None else Path(args.gp)
     if gp is not None and not gp.is_file():
         raise UsageError(f"--gp {gp}: no such file")
@@ -264,8 +246,8 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
                   file=sys.stderr, flush=True)  # fmt: skip
 
     samples, logs = collect_on_policy(
-        names, seeds, plant=args.plant, use_gp=gp is not None, gp_path=gp,
-        stride=args.stride or 4, overrides=args.overrides, speeds=speeds, on_run=report,
+        specs, seeds, plant=args.plant, use_gp=gp is not None, gp_path=gp,
+        stride=args.stride or 4, on_run=report,
     )  # fmt: skip
     if len(samples) > args.samples:  # an even random subset, in time order
         keep = np.sort(
@@ -438,7 +420,7 @@ def _train(argv: list[str]) -> int:
         extra["hyperparameters_from_sha256"] = file_digest(Path(args.hyperparameters_from))
         steps += str(source_model.metadata.extra.get("reproduce", "")).split(" && ")
     steps += [c for c in commands if c]
-    if steps and any(steps):
+    if any(steps):
         steps.append(extra["command"])
         # each step once, in order (the kernel's model and this fit share the excitation data)
         extra["reproduce"] = " && ".join(dict.fromkeys(c for c in steps if c))

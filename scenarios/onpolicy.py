@@ -33,6 +33,7 @@ import numpy as np
 
 from learning.samples import Samples
 from scenarios.excitation import physics_timestep, sample_row
+from scenarios.spec import ScenarioSpec
 from twin.interface import Command, Plant, TruckState
 
 
@@ -119,33 +120,40 @@ def _outcome(summary: dict[str, Any]) -> str:
     return ", ".join(bad) or "failed"
 
 
+def policy_specs(
+    scenarios: Sequence[str], overrides: Sequence[str] = (), speeds: Sequence[float] = ()
+) -> list[ScenarioSpec]:
+    """The scenarios to drive: each of ``scenarios`` (built-in names or files) with the
+    ``--set``-style ``overrides``, once per speed of ``speeds`` [m/s] (or at its own speed;
+    ``scenarios.spec.speed_overrides``: a line reference is scaled with it). Bad input
+    raises ``ScenarioError`` here, before any run."""
+    from scenarios.spec import load_scenario, speed_overrides, with_overrides
+
+    out: list[ScenarioSpec] = []
+    for name in scenarios:
+        base = load_scenario(name, overrides)
+        out += [with_overrides(base, speed_overrides(base, v)) for v in speeds] or [base]
+    return out
+
+
 def collect_on_policy(
-    scenarios: Sequence[str],
+    specs: Sequence[ScenarioSpec],
     seeds: Sequence[int],
     *,
     plant: str = "twin",
     use_gp: bool = False,
     gp_path: Path | None = None,
     stride: int = 4,
-    overrides: Sequence[str] = (),
-    speeds: Sequence[float] = (),
     on_run: Callable[[PolicyRunLog], None] | None = None,
 ) -> tuple[Samples, list[PolicyRunLog]]:
-    """Run every scenario of ``scenarios`` (built-in names or files) with every seed and
-    return the pooled samples and one log per run. ``use_gp`` / ``gp_path``: the
-    controller that drives (no GP by default: the first round of data aggregation).
-    ``speeds`` [m/s]: run each scenario at each of these speeds instead of its own
-    (``scenarios.spec.speed_overrides``: a line reference is scaled with it)."""
+    """Run every scenario of ``specs`` (:func:`policy_specs`) with every seed and return
+    the pooled samples and one log per run. ``use_gp`` / ``gp_path``: the controller that
+    drives (no GP by default: the first round of data aggregation)."""
     from scenarios.runner import RunOptions, run_scenario
-    from scenarios.spec import load_scenario, speed_overrides, with_overrides
 
     parts: list[Samples] = []
     logs: list[PolicyRunLog] = []
-    runs = []
-    for name in scenarios:
-        base = load_scenario(name, overrides)
-        runs += [with_overrides(base, speed_overrides(base, v)) for v in speeds] or [base]
-    for spec in runs:
+    for spec in specs:
         for seed in seeds:
             wrapped: list[SamplingPlant] = []
 

@@ -114,8 +114,8 @@ _POSITIVE_CONTROLLER = frozenset(
      "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max"}
 )  # fmt: skip
 _NONNEGATIVE_CONTROLLER = frozenset(
-    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band", "brake_band",
-     "tie_break_width", "tie_break_fraction"}
+    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band",
+     "brake_band", "tie_break_width", "tie_break_fraction"}
 )  # fmt: skip
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
@@ -875,10 +875,12 @@ def with_overrides(spec: ScenarioSpec, overrides: typing.Iterable[str]) -> Scena
 def speed_overrides(spec: ScenarioSpec, speed_mps: float) -> list[str]:
     """``--set`` overrides that run ``spec`` at ``speed_mps`` [m/s]: the cruise speed, and
     for a line reference its velocity scaled to that speed along the same direction (the
-    truck tracks the line, so the two must agree)."""
+    truck tracks the line, so the two must agree). At the spec's own speed the line is left
+    exactly as it is (a rescale by 1 + 1e-9 would make a sweep's run differ from
+    ``skistunt run``'s: the closed loop is chaotic)."""
     out = [f"vehicle.speed_mps={float(speed_mps)!r}"]
     r = spec.reference
-    if r is not None and r.kind == "line":
+    if r is not None and r.kind == "line" and float(speed_mps) != spec.vehicle.speed_mps:
         scale = float(speed_mps) / math.hypot(r.vx, r.vy)
         out += [f"reference.vx={r.vx * scale!r}", f"reference.vy={r.vy * scale!r}"]
     return out

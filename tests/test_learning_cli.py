@@ -222,6 +222,11 @@ def test_data_set_without_usable_samples_exits_2(
         ["collect", "--plant", "analytic", "--randomize", "--out", "x.npz"],
         ["collect", "--plant", "moon", "--out", "x.npz"],
         ["collect", "--samples", "10"],
+        ["collect", "--policy", "twin-slalom", "--speeds", "0", "--out", "x.npz"],
+        ["collect", "--policy", "twin-slalom", "--speeds", "1.5,x", "--out", "x.npz"],
+        ["collect", "--policy", "twin-slalom", "--set", "vehicle.speed=3", "--out", "x.npz"],
+        ["collect", "--policy", "no-such-scene", "--out", "x.npz"],
+        ["collect", "--speeds", "1.5", "--out", "x.npz"],  # --speeds needs --policy
         ["train"],
         ["evaluate", "only-one.npz"],
     ],

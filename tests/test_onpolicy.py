@@ -12,7 +12,7 @@ import pytest
 from learning.io import load_dataset, load_model
 from learning.predictor import ResidualPredictor
 from scenarios.cli import main
-from scenarios.onpolicy import SamplingPlant, collect_on_policy
+from scenarios.onpolicy import SamplingPlant, collect_on_policy, policy_specs
 from scenarios.runner import RunOptions, run_scenario
 from scenarios.spec import load_scenario, spec_to_toml, with_overrides
 
@@ -38,7 +38,7 @@ def test_sampling_leaves_the_randomised_run_unchanged() -> None:
 
 
 def test_on_policy_samples_are_two_wheel_central_differences() -> None:
-    samples, logs = collect_on_policy(["twin-obstacle"], [5], overrides=SHORT, stride=2)
+    samples, logs = collect_on_policy(policy_specs(["twin-obstacle"], SHORT), [5], stride=2)
     (log,) = logs
     assert log.samples == len(samples) > 50
     # at most one sample every `stride` control periods of 20 ms

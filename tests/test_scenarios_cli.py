@@ -65,6 +65,9 @@ def test_run_bad_toml_exits_2_with_one_line(
         ["run", "paper-a", "--plant", "gazebo"],
         ["sweep", "paper-a", "--horizons", "1,x"],
         ["sweep", "paper-a", "--horizons", "0,5"],
+        ["sweep", "paper-a", "--speeds", "2,0"],
+        ["sweep", "paper-a", "--speeds", "nan"],
+        ["sweep", "twin-slalom", "--set", "vehicle.speed_mps=2.8"],  # the line moves at 2.26
         ["frobnicate"],
     ],
 )

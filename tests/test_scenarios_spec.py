@@ -199,6 +199,9 @@ def test_a_line_is_driven_at_its_own_speed(tmp_path: Path) -> None:
     assert math.hypot(at.reference.vx, at.reference.vy) == pytest.approx(2.8, rel=1e-12)
     assert at.reference.vx == pytest.approx(at.reference.vy, rel=1e-12)
     assert speed_overrides(load_scenario("paper-a"), 3.0) == ["vehicle.speed_mps=3.0"]
+    # at its own speed the line is not touched (2.2627417 is not exactly 1.6 sqrt 2)
+    own = with_overrides(slalom, speed_overrides(slalom, slalom.vehicle.speed_mps))
+    assert (own.reference.vx, own.reference.vy) == (slalom.reference.vx, slalom.reference.vy)
 
 
 def test_start_and_goal_inside_obstacle(tmp_path: Path) -> None:
