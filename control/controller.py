@@ -36,7 +36,14 @@ from control.barriers import (
 )
 from control.bem import bem_gradient, bem_newton
 from control.config import ControllerConfig
-from control.mpc import MpcObstacle, MpcProblem, RollLoopModel, build_mpc_qp, mpc_shape
+from control.mpc import (
+    MpcObstacle,
+    MpcProblem,
+    RollLoopModel,
+    build_mpc_qp,
+    kinematic_turn_model,
+    mpc_shape,
+)
 from control.nominal import balance_roll_closed_form, roll_drift, roll_gain
 from control.params import TruckParams
 from control.pursuit import (
@@ -101,6 +108,17 @@ class InitiationPlan:
     # [s] on four wheels the truck holds its heading until then: a ramp lies on the straight
     # path from the start (scenarios.spec.ramp), and a turn toward a goal would miss it
     straight_until_s: float = 0.0
+    # [rad] Aim the sharp turn. The lift and the roll's recovery after the handover turn the
+    # truck by ~150-200 deg toward the steer (twin-slalom, 20 seeds: 88-130 deg by the
+    # handover, 1.4 s later 132-168; a slow lift, 189 and 217). With a line or goal straight
+    # ahead it then faces away from it and turns back in a loop (twin-slalom: ~5 s, 20 m
+    # behind the line at 2.26 m/s, 30 m at 2.8). So in the last ``pre_turn_window_s`` before
+    # start_s the truck, still on four wheels, turns to the target's heading minus this
+    # (away from the steer side), at ``pre_turn_gain`` [1/s] on the heading error, at most
+    # the four-wheel band's yaw rate. 0: no pre-turn.
+    pre_turn: float = 0.0
+    pre_turn_window_s: float = 2.0
+    pre_turn_gain: float = 2.5
 
 
 @dataclass(frozen=True)
@@ -247,16 +265,24 @@ class SkiStuntController:
             return 0.0
         # plain floats: this runs H times per 20 ms cycle
         px, py = float(pos[0]), float(pos[1])
+        ini = self.initiation
+        if (
+            self._phase == "four-wheel"
+            and ini.kind == "sharp-turn"
+            and ini.pre_turn > 0
+            and t >= ini.start_s - ini.pre_turn_window_s
+        ):
+            if ref.kind == "goal":
+                target_heading = math.atan2(ref.goal[1] - py, ref.goal[0] - px)
+            else:
+                target_heading = math.atan2(ref.velocity[1], ref.velocity[0])
+            aim = target_heading - math.copysign(ini.pre_turn, ini.steer)
+            kappa = ini.pre_turn_gain * wrap_angle(aim - yaw) / max(speed, 1e-6)
+            return speed * min(max(kappa, -kappa_right), kappa_left)
         if ref.kind == "goal":
             tx, ty = ref.goal
         else:  # pure pursuit on the line itself; the speed loop handles the along-track error
-            vx, vy = ref.velocity
-            norm = max(math.hypot(vx, vy), 1e-9)
-            ux, uy = vx / norm, vy / norm
-            ox, oy = ref.origin
-            ahead_s = (px - ox) * ux + (py - oy) * uy + self.cfg.lookahead_s * speed
-            ahead_s = self._past_obstacles(ox, oy, ux, uy, ahead_s)
-            tx, ty = ox + ahead_s * ux, oy + ahead_s * uy
+            tx, ty = self._line_pursuit_point(px, py, self.cfg.lookahead_s * speed, ref)
         dx, dy = tx - px, ty - py
         dist = max(math.hypot(dx, dy), 1e-6)
         alpha = wrap_angle(math.atan2(dy, dx) - yaw)
@@ -296,6 +322,42 @@ class SkiStuntController:
             kappa = side * max(kappa_left if side > 0 else kappa_right, 1e-6)
         self._last_goal_side = side  # the side chosen at this state, for the hysteresis
         return speed * min(max(kappa, -kappa_right), kappa_left)
+
+    def _line_pursuit_point(
+        self, px: float, py: float, lookahead_m: float, ref: Reference
+    ) -> tuple[float, float]:
+        """The point ``lookahead_m`` [m] ahead of (px, py)'s projection on the line, moved
+        past any obstacle chord it falls in (``_past_obstacles``)."""
+        vx, vy = ref.velocity
+        norm = max(math.hypot(vx, vy), 1e-9)
+        ux, uy = vx / norm, vy / norm
+        ox, oy = ref.origin
+        ahead_s = (px - ox) * ux + (py - oy) * uy + lookahead_m
+        ahead_s = self._past_obstacles(ox, oy, ux, uy, ahead_s)
+        return ox + ahead_s * ux, oy + ahead_s * uy
+
+    def _turn_speed_cap(self, state: TruckState, ref: Reference) -> float:
+        """Speed [m/s] at which the arc to the pursuit target ahead fits the roll band
+        (``ControllerConfig.slow_for_turns``): sqrt(a_side / |kappa|), kappa = 2 sin(alpha) / L,
+        a_side = g tan(-roll_min) for a left arc, g tan(roll_max) for a right one; at least
+        ``turn_speed_min``. inf where it does not apply (off, not balancing, no target, the
+        target behind: that is a U-turn, which the pursuit law drives at the limit)."""
+        cfg = self.cfg
+        if not cfg.slow_for_turns or self._phase != "balance" or ref.kind == "free":
+            return math.inf
+        px, py = float(state.x), float(state.y)
+        if ref.kind == "goal":
+            tx, ty = ref.goal
+        else:
+            tx, ty = self._line_pursuit_point(px, py, cfg.lookahead_s * ref.speed, ref)
+        dist = math.hypot(tx - px, ty - py)
+        alpha = wrap_angle(math.atan2(ty - py, tx - px) - state.yaw)
+        if dist < 1e-6 or abs(alpha) > math.pi / 2 or alpha == 0.0:
+            return math.inf
+        kappa = 2.0 * math.sin(alpha) / dist
+        roll_limit = -cfg.roll_min if kappa > 0 else cfg.roll_max
+        a_side = self.p.gravity * math.tan(max(roll_limit, 0.0))
+        return max(math.sqrt(a_side / abs(kappa)), cfg.turn_speed_min)
 
     def _past_obstacles(self, ox: float, oy: float, ux: float, uy: float, s: float) -> float:
         """The pursuit point's arc length ``s`` [m] along the line (origin o, unit direction
@@ -399,7 +461,8 @@ class SkiStuntController:
     def _speed_command(self, state: TruckState, ref: Reference) -> float:
         """Cruise speed; on a line the speed also closes the along-track error. Before and
         during a sharp-turn initiation the truck first speeds up to ``lift_speed`` (below it
-        no steering lifts the truck, DESIGN 2b)."""
+        no steering lifts the truck, DESIGN 2b). Balancing, it slows for a turn the roll band
+        cannot make at speed (``_turn_speed_cap``)."""
         if ref.kind != "line":
             v = ref.speed
         else:
@@ -411,6 +474,7 @@ class SkiStuntController:
                     ref.speed + 0.5 * along, 0.6 * ref.speed, self.cfg.catch_up_factor * ref.speed
                 )
             )
+        v = min(v, self._turn_speed_cap(state, ref))
         ini = self.initiation
         if (
             ini.kind == "sharp-turn"
@@ -690,6 +754,7 @@ class SkiStuntController:
         if self._have_plan:
             u_bar = np.vstack([self._plan[1:], self._plan[-1:]])
             u_bar[:, 0] = u_nom[:, 0]
+            u_bar[:, 1] = np.clip(u_bar[:, 1], u_lo, u_hi)
         else:
             u_bar = u_nom.copy()
         s0 = np.array([state.x, state.y, state.x_dot, state.y_dot, state.roll, state.roll_rate])
@@ -708,11 +773,12 @@ class SkiStuntController:
             roll_mu=float(mu[2]),
             roll_e_offset=self._bem_offset,
         )
-        if not balance:  # four wheels: no roll loop; predict the plan's yaw rate directly
-            s0[4:] = 0.0
-            roll_model = RollLoopModel(
-                kp=400.0, kd=40.0, k_gravity=0.0, k_steer=1.0, gravity=p.gravity
-            )
+        if not balance:  # four wheels: no roll loop; the truck turns at the planned yaw rate
+            # (the earlier K1 = 0 form predicted no steady lateral acceleration at all, so
+            # the plan on four wheels barely turned: session 5)
+            u_prev = float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1])
+            s0[4], s0[5] = math.atan(-speed * u_prev / p.gravity), 0.0
+            roll_model = kinematic_turn_model(p.gravity)
         mpc_obs = tuple(
             MpcObstacle(
                 *self._committed_obstacle(
@@ -738,7 +804,13 @@ class SkiStuntController:
             roll_band=band,
             speed_band=cfg.speed_band,
             brake_band=cfg.brake_band,
-            u_yaw_prev=float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]),
+            # inside this cycle's band: a plan made under another band (four wheels, before
+            # the handover) would otherwise make the rate limit and the band disjoint, and
+            # the QP infeasible from then on (the shifted old plan kept for good)
+            u_yaw_prev=min(
+                max(float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]), u_lo),
+                u_hi,
+            ),
             u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
         )
         # the yaw rate the target of the last cycle was computed for (bem_yaw_ki)

@@ -72,6 +72,31 @@ class RollLoopModel:
     roll_e_offset: float = 0.0  # BEM shift from the GP term [rad]
 
 
+# The kinematic turn in the closed-loop form: stiffness K2 of the fictitious roll loop
+# (see ``kinematic_turn_model``) and its poles (double pole at -20 1/s)
+KINEMATIC_K_STEER = 100.0  # [1/m]
+KINEMATIC_KP, KINEMATIC_KD = 400.0, 40.0
+
+
+def kinematic_turn_model(gravity: float) -> RollLoopModel:
+    """The prediction model for a truck on four wheels: it turns at the planned yaw rate,
+    lat = v u_yaw, with no roll loop to go through.
+
+    In the closed-loop form lat = (roll_dd - K1 sin roll) / (K2 cos roll), a "roll" that
+    tracks roll_e = atan(-v u_yaw / g) gives lat -> -(K1 / K2) tan(roll_e) = v u_yaw once it
+    settles if K1 = g K2. Fast poles (``KINEMATIC_KP``, ``KINEMATIC_KD``) make it settle in
+    ~0.2 s, and a stiff K2 shrinks the transient term roll_dd / K2 (the non-minimum-phase
+    step of a truck on two wheels, which four wheels do not have) to millimetres. Start the
+    rollout with roll = roll_e of the last plan and roll_rate = 0."""
+    return RollLoopModel(
+        kp=KINEMATIC_KP,
+        kd=KINEMATIC_KD,
+        k_gravity=gravity * KINEMATIC_K_STEER,
+        k_steer=KINEMATIC_K_STEER,
+        gravity=gravity,
+    )
+
+
 @dataclass(frozen=True)
 class StepLinearization:
     """One prediction step (``closed_loop_step``)."""

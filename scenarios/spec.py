@@ -49,6 +49,10 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                  ramp_width_m       float  > 0                                          (0.3)
                  ramp_height_m      float  > 0                                         (0.15)
                  ramp_lateral_offset_m float ramp centre left of C2's path [m]          (0.5)
+                 pre_turn_deg       float  sharp turn toward a line or goal: in the 2 s
+                                           before start_s, on four wheels, face the
+                                           target's heading minus this, away from the
+                                           steer side [deg], in [0, 180]               (130)
     [success]    min_two_wheel_s    float  success also needs this long on two wheels [s],
                                            >= 0                                          (0)
     [analytic]   training_wheel     bool   the analytic plant's outrigger at +5 deg   (true)
@@ -111,7 +115,7 @@ _RESERVED_CONTROLLER: dict[str, str] = {
 _POSITIVE_CONTROLLER = frozenset(
     {"dt", "slack_weight", "min_speed", "speed_gain", "heading_gain", "roll_rate_pole",
      "bem_alpha", "bem_eps", "steer_max", "steer_rate_max", "obstacle_poles", "roll_poles",
-     "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max"}
+     "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max", "turn_speed_min"}
 )  # fmt: skip
 _NONNEGATIVE_CONTROLLER = frozenset(
     {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band",
@@ -221,6 +225,10 @@ class InitiationSpec:
     ramp_width_m: float = 0.3
     ramp_height_m: float = 0.15
     ramp_lateral_offset_m: float = 0.5
+    # sharp turn: on four wheels, turn to the line's or the goal's heading minus this [deg]
+    # (away from the steer side) in the 2 s before start_s, so that the lift's own turn
+    # brings the truck out facing the target (control.controller.InitiationPlan.pre_turn)
+    pre_turn_deg: float = 130.0
 
 
 @dataclass(frozen=True)
@@ -540,6 +548,7 @@ def parse_scenario(
         ramp_width_m=it.float("ramp_width_m", 0.3, gt=0.0),
         ramp_height_m=it.float("ramp_height_m", 0.15, gt=0.0),
         ramp_lateral_offset_m=it.float("ramp_lateral_offset_m", 0.5),
+        pre_turn_deg=it.float("pre_turn_deg", 130.0, ge=0.0, le=180.0),
     )
     it.done()
     if initiation.kind == "sharp-turn" and initiation.steer_deg == 0.0:
@@ -1005,4 +1014,5 @@ def initiation_plan(spec: ScenarioSpec) -> Any:
         steer=math.radians(ini.steer_deg),
         handover_roll=math.radians(ini.handover_roll_deg),
         straight_until_s=straight_until,
+        pre_turn=math.radians(ini.pre_turn_deg),
     )

@@ -166,3 +166,21 @@ def test_a_run_and_the_same_seed_in_a_parallel_sweep_are_the_same_run(tmp_path, 
     swept = np.load(run_dir / "trajectory.npz")
     for key in ("x", "y", "roll", "steer", "gp_mean_roll"):
         np.testing.assert_array_equal(rec.trajectory[key], swept[key])
+
+
+def test_a_sharp_turn_toward_a_line_comes_out_facing_it_without_a_loop(_run) -> None:
+    """The pre-turn (initiation.pre_turn_deg): on four wheels the truck turns away from the
+    steer side to the line's heading minus the pre-turn before start_s, so the lift's own
+    left turn brings it out toward the line. It must never turn a full half circle away
+    from the line's heading: before the pre-turn, the lift left it facing backwards and it
+    looped round (~5 s, 20-30 m behind the line)."""
+    spec, rec = _run("twin-slalom", 4, "duration_s=15", gp=True)
+    tr = rec.trajectory
+    line_heading = math.atan2(spec.reference.vy, spec.reference.vx)
+    rel = np.unwrap(tr["yaw"]) - line_heading
+    at_start = np.searchsorted(tr["t"], spec.initiation.start_s)
+    aim = -math.radians(spec.initiation.pre_turn_deg)
+    assert abs(rel[at_start] - aim) < math.radians(20.0)
+    assert np.max(np.abs(rel)) < math.pi
+    assert tr["two_wheel"][-50:].all()
+    assert not rec.summary["collided"] and not rec.summary["rolled_over"]

@@ -1,0 +1,174 @@
+"""Turning where the roll band is the limit: the four-wheel prediction model, slowing for
+a turn the band cannot make at speed, and aiming a sharp-turn initiation (session 5)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from control.config import ControllerConfig
+from control.controller import InitiationPlan, Reference, SkiStuntController
+from control.mpc import closed_loop_rollout, kinematic_turn_model
+from control.params import TruckParams
+from control.qp import SOLUTION_STATUSES
+from twin.interface import TruckState
+
+G = 9.81
+
+
+def _state(
+    x: float = 0.0, y: float = 0.0, yaw: float = 0.0, speed: float = 3.0, roll: float = 0.0
+) -> TruckState:
+    return TruckState(
+        t=10.0,
+        x=x,
+        y=y,
+        yaw=yaw,
+        roll=roll,
+        roll_rate=0.0,
+        speed=speed,
+        steer=0.0,
+        yaw_rate=0.0,
+        x_dot=speed * math.cos(yaw),
+        y_dot=speed * math.sin(yaw),
+    )
+
+
+def _rollout(u_yaw: float, speed: float, roll0: float, steps: int = 150, dt: float = 0.02):
+    s0 = np.array([0.0, 0.0, speed, 0.0, roll0, 0.0])
+    u = np.tile([0.0, u_yaw], (steps, 1))
+    return closed_loop_rollout(s0, u, np.zeros((steps, 2)), kinematic_turn_model(G), dt)
+
+
+@pytest.mark.parametrize("u_yaw", [-1.2, -0.3, 0.4, 1.5])
+def test_four_wheel_prediction_turns_at_the_planned_yaw_rate(u_yaw: float) -> None:
+    """Started settled (roll = roll_e of the plan), the prediction is the kinematic turn:
+    lateral acceleration v u_yaw, so the velocity turns at u_yaw and the speed is kept."""
+    v, dt = 3.0, 0.02
+    ro = _rollout(u_yaw, v, math.atan(-v * u_yaw / G), steps=15)  # the longest horizon
+    heading = np.unwrap(np.arctan2(ro.s[:, 3], ro.s[:, 2]))
+    rate = np.diff(heading) / dt
+    assert np.allclose(rate, u_yaw, rtol=3e-3, atol=1e-4)
+    # the explicit velocity step grows |v| by sqrt(1 + (u dt)^2) a step: < 1 % over H = 15
+    assert np.allclose(np.hypot(ro.s[:, 2], ro.s[:, 3]), v, rtol=1e-2)
+
+
+def _lateral(ro) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Acceleration normal to the velocity (left > 0) at each step [m/s^2]."""
+    vel = ro.s[:-1, 2:4]
+    c, s = (vel / np.hypot(vel[:, 0], vel[:, 1])[:, None]).T
+    return -s * ro.accel[:, 0] + c * ro.accel[:, 1]
+
+
+def test_four_wheel_prediction_of_a_step_in_the_plan_settles_fast_without_a_dip() -> None:
+    """From straight driving (roll = 0) to u_yaw = 1: the lateral acceleration settles to
+    v u_yaw within 0.3 s, and the non-minimum-phase dip of a truck on two wheels (which four
+    wheels do not have) stays below a millimetre of sideways motion the wrong way."""
+    v, u_yaw, dt = 3.0, 1.0, 0.02
+    ro = _rollout(u_yaw, v, 0.0, steps=50)
+    lat = _lateral(ro)
+    settled = np.arange(len(lat)) * dt >= 0.3
+    assert np.allclose(lat[settled], v * u_yaw, rtol=0.03)
+    assert ro.s[:, 1].min() > -1e-3
+
+
+def _balancing(cfg: ControllerConfig | None = None) -> SkiStuntController:
+    ctl = SkiStuntController(TruckParams(), cfg or ControllerConfig(use_gp=False))
+    ctl.reset(_state())
+    assert ctl.phase == "balance"
+    return ctl
+
+
+def test_speed_is_capped_where_the_arc_to_a_goal_needs_more_than_the_band() -> None:
+    """Goal ahead-right at bearing -60 deg, 12 m away: the arc through it has curvature
+    2 sin(60 deg) / 12 and needs v^2 kappa of lateral acceleration; the right side of the band
+    gives g tan(roll_max). The speed command is capped at sqrt(a / kappa)."""
+    cfg = ControllerConfig(use_gp=False, roll_max=math.radians(3.5), roll_min=math.radians(-12))
+    ctl = _balancing(cfg)
+    alpha, dist = math.radians(-60.0), 12.0
+    goal = (dist * math.cos(alpha), dist * math.sin(alpha))
+    ref = Reference(kind="goal", speed=3.9, goal=goal)
+    kappa = 2.0 * math.sin(-alpha) / dist
+    expected = math.sqrt(G * math.tan(cfg.roll_max) / kappa)
+    assert ctl._turn_speed_cap(_state(speed=3.9), ref) == pytest.approx(expected, rel=1e-9)
+    # the same arc to the left is within the wider left side: a higher cap
+    left = Reference(kind="goal", speed=3.9, goal=(goal[0], -goal[1]))
+    assert ctl._turn_speed_cap(_state(speed=3.9), left) == pytest.approx(
+        math.sqrt(G * math.tan(-cfg.roll_min) / kappa), rel=1e-9
+    )
+    # never below turn_speed_min; no cap for a target behind (a U-turn) or with it off
+    near = Reference(kind="goal", speed=3.9, goal=(0.5, -0.5))
+    assert ctl._turn_speed_cap(_state(speed=3.9), near) == cfg.turn_speed_min
+    behind = Reference(kind="goal", speed=3.9, goal=(-5.0, -1.0))
+    assert ctl._turn_speed_cap(_state(speed=3.9), behind) == math.inf
+    off = _balancing(ControllerConfig(use_gp=False, slow_for_turns=False))
+    assert off._turn_speed_cap(_state(speed=3.9), ref) == math.inf
+
+
+def test_the_speed_command_brakes_toward_the_cap_within_its_rate_limit() -> None:
+    cfg = ControllerConfig(use_gp=False)
+    ctl = _balancing(cfg)
+    ref = Reference(kind="goal", speed=3.9, goal=(3.0, -5.0))
+    cap = ctl._turn_speed_cap(_state(speed=3.9), ref)
+    assert cap < 3.9
+    cmds = [ctl._speed_command(_state(speed=3.9), ref) for _ in range(200)]
+    steps = np.diff([3.9, *cmds])
+    assert np.all(steps <= 1e-12) and np.all(steps >= -cfg.speed_cmd_rate_max * cfg.dt - 1e-12)
+    assert cmds[-1] == pytest.approx(cap)
+    # a goal straight ahead needs no turn: the cruise speed
+    ahead = _balancing(cfg)
+    assert ahead._speed_command(_state(), Reference(kind="goal", speed=3.9, goal=(20.0, 0.0))) == 3.9
+
+
+def test_a_line_cap_uses_the_lines_own_look_ahead() -> None:
+    """The line's pursuit point for the cap lies lookahead_s x the LINE's speed ahead, so it
+    does not move as the truck slows (the cap would otherwise chase itself down)."""
+    cfg = ControllerConfig(use_gp=False)
+    ctl = _balancing(cfg)
+    line = Reference(kind="line", speed=2.8, origin=(0.0, -3.0), velocity=(2.8, 0.0))
+    caps = [ctl._turn_speed_cap(_state(speed=v, yaw=math.radians(40.0)), line) for v in (4, 3, 2)]
+    assert caps[0] == caps[1] == caps[2] < 2.8
+
+
+def _four_wheel(pre_turn_deg: float, steer_deg: float = 30.0) -> SkiStuntController:
+    ini = InitiationPlan(
+        kind="sharp-turn",
+        start_s=3.0,
+        steer=math.radians(steer_deg),
+        pre_turn=math.radians(pre_turn_deg),
+    )
+    ctl = SkiStuntController(TruckParams(), ControllerConfig(use_gp=False), initiation=ini)
+    ctl.reset(_state(roll=-TruckParams().phi_g))
+    assert ctl.phase == "four-wheel"
+    return ctl
+
+
+@pytest.mark.parametrize("steer_deg", [30.0, -30.0])
+def test_the_pre_turn_turns_away_from_the_steer_side_before_the_initiation(steer_deg) -> None:
+    """On the line and along it, the nominal law drives straight until the pre-turn window
+    opens (start_s - pre_turn_window_s), then turns away from the initiation's steer side;
+    with pre_turn = 0 it keeps straight."""
+    line = Reference(kind="line", speed=2.8, origin=(0.0, 0.0), velocity=(2.8, 0.0))
+    pos, yaw, v, big = np.zeros(2), 0.0, 2.8, 2.0
+    ctl = _four_wheel(130.0, steer_deg)
+    assert ctl._nominal_yaw_rate(pos, yaw, v, 0.5, line, big, big) == pytest.approx(0.0)
+    u = ctl._nominal_yaw_rate(pos, yaw, v, 1.5, line, big, big)
+    assert math.copysign(1.0, u) == -math.copysign(1.0, steer_deg) and abs(u) > 0.5
+    # it settles on the line heading minus the pre-turn: no yaw rate there
+    aim = -math.copysign(math.radians(130.0), steer_deg)
+    assert ctl._nominal_yaw_rate(pos, aim, v, 2.5, line, big, big) == pytest.approx(0.0)
+    plain = _four_wheel(0.0, steer_deg)
+    assert plain._nominal_yaw_rate(pos, yaw, v, 2.5, line, big, big) == pytest.approx(0.0)
+
+
+def test_a_plan_made_under_the_four_wheel_band_does_not_make_the_balance_qp_infeasible() -> None:
+    """At the handover the last plan's yaw rate may lie far outside the balance band; the
+    plan-rate limit is taken about it clipped into the band, so the QP stays solvable."""
+    ctl = _balancing()
+    ctl._plan[:, 1] = -1.5  # a hard right turn planned on four wheels
+    ctl._have_plan = True
+    ref = Reference(kind="line", speed=2.8, origin=(0.0, 0.0), velocity=(2.8, 0.0))
+    _, diag = ctl.step(_state(speed=3.2), ref)
+    assert diag.solver_status in SOLUTION_STATUSES
