@@ -122,17 +122,18 @@ class ControllerConfig:
     # 1.3 + speed_band = speed_cmd_rate_max. 0: the planned u_v only shapes the MPC's own
     # prediction (the paper holds v constant).
     brake_band: float = 1.3
-    # Slow for a turn the roll band cannot make at this speed. In the balance phase, with
-    # the pursuit target (goal, or the line's pursuit point) ahead at bearing alpha and
+    # Slow for a turn the roll band cannot make at this speed (line references). In the
+    # balance phase, with the line's pursuit point ahead at bearing alpha and
     # distance L, the arc through it has curvature kappa = 2 sin(alpha) / L and needs the
     # lateral acceleration v^2 |kappa|; the band allows a_side = g tan(roll limit) on that
     # side (right: roll_max, 3.5 deg -> 0.6 m/s^2, a 26 m radius at 3.9 m/s; left: -roll_min).
     # Where v^2 |kappa| > a_side the speed command is capped at sqrt(a_side / |kappa|), not
     # below turn_speed_min (the braking itself within speed_cmd_rate_max). Without it a line
     # run catching up at 1.4 x 2.8 m/s could not turn right between twin-slalom's obstacles
-    # and looped round them. The line's L is taken at the line's own look-ahead
-    # (lookahead_s x its speed): at the truck's speed it would shrink as the truck slows and
-    # the cap would chase itself down. False: the paper's constant speed.
+    # and looped round them. L (here and in the pursuit law) is lookahead_s x the speed the
+    # line loop asks for before the cap: at the truck's own speed it would shrink as the
+    # truck slows, the cap would chase itself down, and the point could fall behind the
+    # truck (a loop). False: the paper's constant speed and the truck's own look-ahead.
     slow_for_turns: bool = True
     turn_speed_min: float = 1.5  # [m/s]
     tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line

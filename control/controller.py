@@ -206,6 +206,8 @@ class SkiStuntController:
         self._phase: Phase = "balance"
         self._speed_cmd_prev: float | None = None  # [m/s] for the braking limit
         self._speed_cmd_applied: float | None = None  # [m/s] after the barrier's braking
+        # [m/s] the line loop's speed before the turn cap: sets the pursuit's look-ahead
+        self._line_speed_uncapped: float | None = None
         self._roll_err_int = 0.0  # [rad s] integral of roll - roll_e in the balance phase
         self._bem_yaw_corr = 0.0  # [rad] the yaw-rate integral's BEM correction (bem_yaw_ki)
         self._chords: list[tuple[float, float]] = []  # obstacle chords along the line (cache)
@@ -282,7 +284,12 @@ class SkiStuntController:
         if ref.kind == "goal":
             tx, ty = ref.goal
         else:  # pure pursuit on the line itself; the speed loop handles the along-track error
-            tx, ty = self._line_pursuit_point(px, py, self.cfg.lookahead_s * speed, ref)
+            # look ahead as far as at the speed the line loop asks for before the turn cap: a
+            # truck slowed for a turn (_turn_speed_cap) would otherwise find the point behind
+            # it and loop round at the catch-up speed (twin-chicane seed 2, twin-slalom at
+            # 1.5 m/s, where the shorter look-ahead also left the obstacle chord behind)
+            lookahead_m = self.cfg.lookahead_s * max(speed, self._line_speed_uncapped or 0.0)
+            tx, ty = self._line_pursuit_point(px, py, lookahead_m, ref)
         dx, dy = tx - px, ty - py
         dist = max(math.hypot(dx, dy), 1e-6)
         alpha = wrap_angle(math.atan2(dy, dx) - yaw)
@@ -337,19 +344,20 @@ class SkiStuntController:
         return ox + ahead_s * ux, oy + ahead_s * uy
 
     def _turn_speed_cap(self, state: TruckState, ref: Reference) -> float:
-        """Speed [m/s] at which the arc to the pursuit target ahead fits the roll band
+        """Speed [m/s] at which the arc to a line's pursuit point ahead fits the roll band
         (``ControllerConfig.slow_for_turns``): sqrt(a_side / |kappa|), kappa = 2 sin(alpha) / L,
         a_side = g tan(-roll_min) for a left arc, g tan(roll_max) for a right one; at least
-        ``turn_speed_min``. inf where it does not apply (off, not balancing, no target, the
-        target behind: that is a U-turn, which the pursuit law drives at the limit)."""
+        ``turn_speed_min``. inf where it does not apply: off, not balancing, the point behind
+        (a U-turn, which the pursuit law drives at the limit), or a goal. A goal approach
+        already chooses between the direct arc, a limit turn and a loop at the speed it has;
+        capped, it traded a loop for an arc that slowed as it fell short, and missed the goal
+        (twin-obstacle-left seed 2)."""
         cfg = self.cfg
-        if not cfg.slow_for_turns or self._phase != "balance" or ref.kind == "free":
+        if not cfg.slow_for_turns or self._phase != "balance" or ref.kind != "line":
             return math.inf
         px, py = float(state.x), float(state.y)
-        if ref.kind == "goal":
-            tx, ty = ref.goal
-        else:
-            tx, ty = self._line_pursuit_point(px, py, cfg.lookahead_s * ref.speed, ref)
+        uncapped = self._line_speed_uncapped or ref.speed
+        tx, ty = self._line_pursuit_point(px, py, cfg.lookahead_s * uncapped, ref)
         dist = math.hypot(tx - px, ty - py)
         alpha = wrap_angle(math.atan2(ty - py, tx - px) - state.yaw)
         if dist < 1e-6 or abs(alpha) > math.pi / 2 or alpha == 0.0:
@@ -474,6 +482,8 @@ class SkiStuntController:
                     ref.speed + 0.5 * along, 0.6 * ref.speed, self.cfg.catch_up_factor * ref.speed
                 )
             )
+            if self.cfg.slow_for_turns:
+                self._line_speed_uncapped = v
         v = min(v, self._turn_speed_cap(state, ref))
         ini = self.initiation
         if (

@@ -81,55 +81,76 @@ def _balancing(cfg: ControllerConfig | None = None) -> SkiStuntController:
     return ctl
 
 
-def test_speed_is_capped_where_the_arc_to_a_goal_needs_more_than_the_band() -> None:
-    """Goal ahead-right at bearing -60 deg, 12 m away: the arc through it has curvature
-    2 sin(60 deg) / 12 and needs v^2 kappa of lateral acceleration; the right side of the band
-    gives g tan(roll_max). The speed command is capped at sqrt(a / kappa)."""
+def _line(speed: float, x0: float = 0.0) -> Reference:
+    """The line y = 0 driven toward +x at ``speed``; its point at t = 10 s is x0 + 10 speed."""
+    return Reference(kind="line", speed=speed, origin=(x0, 0.0), velocity=(speed, 0.0))
+
+
+def test_speed_is_capped_where_the_arc_to_the_line_needs_more_than_the_band() -> None:
+    """Truck 4 m left of the line, heading along it: the pursuit point lies L = lookahead_s
+    x the line's speed ahead on the line, at bearing alpha = -atan(4 / L); the arc through it,
+    kappa = 2 sin|alpha| / sqrt(L^2 + 16), needs v^2 kappa of lateral acceleration, and the
+    right side of the band gives g tan(roll_max). The cap is sqrt(a / kappa)."""
     cfg = ControllerConfig(use_gp=False, roll_max=math.radians(3.5), roll_min=math.radians(-12))
     ctl = _balancing(cfg)
-    alpha, dist = math.radians(-60.0), 12.0
-    goal = (dist * math.cos(alpha), dist * math.sin(alpha))
-    ref = Reference(kind="goal", speed=3.9, goal=goal)
-    kappa = 2.0 * math.sin(-alpha) / dist
+    ref = _line(3.9)
+    big_l = cfg.lookahead_s * ref.speed
+    kappa = 2.0 * math.sin(math.atan2(4.0, big_l)) / math.hypot(big_l, 4.0)
     expected = math.sqrt(G * math.tan(cfg.roll_max) / kappa)
-    assert ctl._turn_speed_cap(_state(speed=3.9), ref) == pytest.approx(expected, rel=1e-9)
-    # the same arc to the left is within the wider left side: a higher cap
-    left = Reference(kind="goal", speed=3.9, goal=(goal[0], -goal[1]))
-    assert ctl._turn_speed_cap(_state(speed=3.9), left) == pytest.approx(
+    assert expected < ref.speed
+    assert ctl._turn_speed_cap(_state(y=4.0, speed=3.9), ref) == pytest.approx(expected, rel=1e-9)
+    # mirrored, the arc is a left one, within the wider left side: a higher cap
+    assert ctl._turn_speed_cap(_state(y=-4.0, speed=3.9), ref) == pytest.approx(
         math.sqrt(G * math.tan(-cfg.roll_min) / kappa), rel=1e-9
     )
-    # never below turn_speed_min; no cap for a target behind (a U-turn) or with it off
-    near = Reference(kind="goal", speed=3.9, goal=(0.5, -0.5))
-    assert ctl._turn_speed_cap(_state(speed=3.9), near) == cfg.turn_speed_min
-    behind = Reference(kind="goal", speed=3.9, goal=(-5.0, -1.0))
-    assert ctl._turn_speed_cap(_state(speed=3.9), behind) == math.inf
+    # never below turn_speed_min (a slow line: L = 2 m, 1 m off it)
+    assert ctl._turn_speed_cap(_state(y=1.0, speed=1.0), _line(1.0)) == cfg.turn_speed_min
+    # no cap for the point behind (a U-turn), for a goal, or with it off
+    assert ctl._turn_speed_cap(_state(y=4.0, yaw=math.pi, speed=3.9), ref) == math.inf
+    goal = Reference(kind="goal", speed=3.9, goal=(3.0, -5.0))
+    assert ctl._turn_speed_cap(_state(speed=3.9), goal) == math.inf
     off = _balancing(ControllerConfig(use_gp=False, slow_for_turns=False))
-    assert off._turn_speed_cap(_state(speed=3.9), ref) == math.inf
+    assert off._turn_speed_cap(_state(y=4.0, speed=3.9), ref) == math.inf
 
 
 def test_the_speed_command_brakes_toward_the_cap_within_its_rate_limit() -> None:
-    cfg = ControllerConfig(use_gp=False)
+    cfg = ControllerConfig(use_gp=False, roll_max=math.radians(3.5), roll_min=math.radians(-12))
     ctl = _balancing(cfg)
-    ref = Reference(kind="goal", speed=3.9, goal=(3.0, -5.0))
-    cap = ctl._turn_speed_cap(_state(speed=3.9), ref)
+    ref = _line(3.9, x0=-39.0)  # the line's point is abreast of the truck at t = 10 s
+    state = _state(y=4.0, speed=3.9)
+    cap = ctl._turn_speed_cap(state, ref)
     assert cap < 3.9
-    cmds = [ctl._speed_command(_state(speed=3.9), ref) for _ in range(200)]
+    cmds = [ctl._speed_command(state, ref) for _ in range(200)]
     steps = np.diff([3.9, *cmds])
     assert np.all(steps <= 1e-12) and np.all(steps >= -cfg.speed_cmd_rate_max * cfg.dt - 1e-12)
     assert cmds[-1] == pytest.approx(cap)
-    # a goal straight ahead needs no turn: the cruise speed
-    ahead = _balancing(cfg)
-    assert ahead._speed_command(_state(), Reference(kind="goal", speed=3.9, goal=(20.0, 0.0))) == 3.9
+    # on the line and along it no turn is needed: the line's speed
+    assert _balancing(cfg)._speed_command(_state(speed=3.9), ref) == pytest.approx(3.9)
 
 
 def test_a_line_cap_uses_the_lines_own_look_ahead() -> None:
-    """The line's pursuit point for the cap lies lookahead_s x the LINE's speed ahead, so it
-    does not move as the truck slows (the cap would otherwise chase itself down)."""
-    cfg = ControllerConfig(use_gp=False)
-    ctl = _balancing(cfg)
-    line = Reference(kind="line", speed=2.8, origin=(0.0, -3.0), velocity=(2.8, 0.0))
-    caps = [ctl._turn_speed_cap(_state(speed=v, yaw=math.radians(40.0)), line) for v in (4, 3, 2)]
+    """The pursuit point for the cap lies lookahead_s x the line loop's speed ahead (here,
+    before any speed command, the line's), so it does not move as the truck slows (the cap
+    would otherwise chase itself down)."""
+    ctl = _balancing(ControllerConfig(use_gp=False, roll_max=math.radians(3.5)))
+    line = _line(2.8, x0=0.0)
+    caps = [ctl._turn_speed_cap(_state(y=3.0, yaw=math.radians(40.0), speed=v), line)
+            for v in (4.0, 3.0, 2.0)]  # fmt: skip
     assert caps[0] == caps[1] == caps[2] < 2.8
+
+
+def test_a_slowed_truck_keeps_the_lines_look_ahead_distance() -> None:
+    """Slowed for a turn, the pursuit law still looks lookahead_s x the line loop's own
+    speed ahead: the point does not fall behind a truck that is turning back to the line
+    (at 1.5 m/s a 3 m look-ahead did, and it looped round at the catch-up speed)."""
+    ctl = _balancing()
+    line = _line(2.5, x0=-25.0)
+    pos, yaw, v = np.array([0.0, 1.1]), math.radians(71.0), 1.5
+    state = _state(y=1.1, yaw=yaw, speed=v)
+    assert ctl._speed_command(state, line) < 2.5  # capped: the loop asked for more
+    k_left, k_right = G * math.tan(math.radians(12.0)) / v**2, G * math.tan(math.radians(3.5)) / v**2
+    slow = ctl._nominal_yaw_rate(pos, yaw, v, 10.0, line, k_left, k_right)
+    assert slow < 0  # still a right turn toward the point ahead, not a left loop
 
 
 def _four_wheel(pre_turn_deg: float, steer_deg: float = 30.0) -> SkiStuntController:
