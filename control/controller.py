@@ -68,6 +68,11 @@ GOAL_SIDE_HYSTERESIS_M = 2.0
 # A limit turn that passes the goal within this fraction of its tolerance counts as
 # reaching it (the other half is for the roll loop's lag behind the plan).
 GOAL_BRUSH_FRACTION = 0.5
+# A line's pursuit point that was ahead counts as ahead until it is this far past abeam
+# [rad]: coming out of a hard left dodge the roll law's own recovery (it steers further
+# left to raise the roll) swings a slow truck 40-50 deg past the plan, the point slips just
+# behind it, and the U-turn rule then looped round the obstacle (twin-slalom at 1.5 m/s).
+LINE_AHEAD_HYSTERESIS = math.radians(25.0)
 
 
 @dataclass(frozen=True)
@@ -213,6 +218,8 @@ class SkiStuntController:
         self._chords: list[tuple[float, float]] = []  # obstacle chords along the line (cache)
         self._chords_key: tuple[float, float, float, float] | None = None
         self._goal_side = 0.0  # +1/-1: the side of the goal approach chosen last cycle
+        self._line_point_ahead = False  # the line's pursuit point was ahead last cycle
+        self._last_line_point_ahead = False
         self._last_goal_side = 0.0
         self._initiate_t0: float | None = None  # [s] when the sharp turn began
         self._lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
@@ -294,7 +301,12 @@ class SkiStuntController:
         dist = max(math.hypot(dx, dy), 1e-6)
         alpha = wrap_angle(math.atan2(dy, dx) - yaw)
         kappa_goal = 2.0 * math.sin(alpha) / dist  # the arc through the target
-        ahead = abs(alpha) <= math.pi / 2
+        ahead_limit = math.pi / 2
+        if ref.kind == "line" and self._line_point_ahead:
+            ahead_limit += LINE_AHEAD_HYSTERESIS
+        ahead = abs(alpha) <= ahead_limit
+        if ref.kind == "line":
+            self._last_line_point_ahead = ahead  # the state's own, for the hysteresis
         # Target straight behind: turn LEFT, deliberately (the side with the larger roll
         # margin for a truck on its right wheels), not by the sign of a round-off.
         side = 1.0 if (alpha >= 0 or abs(abs(alpha) - math.pi) < 1e-3) else -1.0
@@ -360,7 +372,8 @@ class SkiStuntController:
         tx, ty = self._line_pursuit_point(px, py, cfg.lookahead_s * uncapped, ref)
         dist = math.hypot(tx - px, ty - py)
         alpha = wrap_angle(math.atan2(ty - py, tx - px) - state.yaw)
-        if dist < 1e-6 or abs(alpha) > math.pi / 2 or alpha == 0.0:
+        ahead_limit = math.pi / 2 + (LINE_AHEAD_HYSTERESIS if self._line_point_ahead else 0.0)
+        if dist < 1e-6 or abs(alpha) > ahead_limit or alpha == 0.0:
             return math.inf
         kappa = 2.0 * math.sin(alpha) / dist
         roll_limit = -cfg.roll_min if kappa > 0 else cfg.roll_max
@@ -436,7 +449,7 @@ class SkiStuntController:
         gravity = self.p.gravity
         u_rows: list[tuple[float, float]] = []
         chi_rows: list[tuple[float, float, float, float, float, float]] = []
-        side_now = self._goal_side
+        side_now, ahead_now = self._goal_side, self._line_point_ahead
         for k in range(h):
             u_v = cfg.speed_gain * (speed_cmd - v)
             u_pursuit = self._nominal_yaw_rate(
@@ -444,6 +457,7 @@ class SkiStuntController:
             )
             if k == 0:
                 side_now = self._last_goal_side
+                ahead_now = self._last_line_point_ahead and self._phase == "balance"
             u_cmd = min(max(u_pursuit - lateral_accel / v, u_yaw_lo, u_yaw_floor), u_yaw_hi)
             u_rows.append((u_v, u_cmd))
             u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
@@ -455,6 +469,7 @@ class SkiStuntController:
             roll_d = math.atan(-v * u_cmd / gravity)
             chi_rows.append((px, py, roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0))
         self._goal_side = side_now  # the choice at the current state, for the hysteresis
+        self._line_point_ahead = ahead_now
         u_nom = np.array(u_rows, dtype=float).reshape(h, 2)
         return u_nom, np.array(chi_rows, dtype=float).reshape(h, 6)
 

@@ -193,3 +193,23 @@ def test_a_plan_made_under_the_four_wheel_band_does_not_make_the_balance_qp_infe
     ref = Reference(kind="line", speed=2.8, origin=(0.0, 0.0), velocity=(2.8, 0.0))
     _, diag = ctl.step(_state(speed=3.2), ref)
     assert diag.solver_status in SOLUTION_STATUSES
+
+
+def test_a_line_point_that_was_ahead_stays_ahead_a_little_past_abeam() -> None:
+    """LINE_AHEAD_HYSTERESIS: at 100 deg off the bearing the point counts as behind (a
+    U-turn, here to the left) for a truck that had it behind, but a truck that was pursuing
+    it keeps turning right toward it."""
+    from control.controller import LINE_AHEAD_HYSTERESIS
+
+    line = _line(2.0)
+    v = 2.0
+    k_left, k_right = G * math.tan(math.radians(12.0)) / v**2, G * math.tan(math.radians(3.5)) / v**2
+    ctl = _balancing()
+    ctl._line_speed_uncapped = v
+    # the truck on the line at x = 0, its point lookahead_s x v ahead: heading 100 deg off it
+    yaw = math.radians(100.0)
+    assert math.radians(90.0) < yaw < math.radians(90.0) + LINE_AHEAD_HYSTERESIS
+    pos = np.array([0.0, 0.0])
+    assert ctl._nominal_yaw_rate(pos, yaw, v, 10.0, line, k_left, k_right) > 0  # U-turn left
+    ctl._line_point_ahead = True
+    assert ctl._nominal_yaw_rate(pos, yaw, v, 10.0, line, k_left, k_right) < 0  # toward it
