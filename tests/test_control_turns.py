@@ -148,7 +148,10 @@ def test_a_slowed_truck_keeps_the_lines_look_ahead_distance() -> None:
     pos, yaw, v = np.array([0.0, 1.1]), math.radians(71.0), 1.5
     state = _state(y=1.1, yaw=yaw, speed=v)
     assert ctl._speed_command(state, line) < 2.5  # capped: the loop asked for more
-    k_left, k_right = G * math.tan(math.radians(12.0)) / v**2, G * math.tan(math.radians(3.5)) / v**2
+    k_left, k_right = (
+        G * math.tan(math.radians(12.0)) / v**2,
+        G * math.tan(math.radians(3.5)) / v**2,
+    )
     slow = ctl._nominal_yaw_rate(pos, yaw, v, 10.0, line, k_left, k_right)
     assert slow < 0  # still a right turn toward the point ahead, not a left loop
 
@@ -203,7 +206,10 @@ def test_a_line_point_that_was_ahead_stays_ahead_a_little_past_abeam() -> None:
 
     line = _line(2.0)
     v = 2.0
-    k_left, k_right = G * math.tan(math.radians(12.0)) / v**2, G * math.tan(math.radians(3.5)) / v**2
+    k_left, k_right = (
+        G * math.tan(math.radians(12.0)) / v**2,
+        G * math.tan(math.radians(3.5)) / v**2,
+    )
     ctl = _balancing()
     ctl._line_speed_uncapped = v
     # the truck on the line at x = 0, its point lookahead_s x v ahead: heading 100 deg off it
