@@ -162,6 +162,16 @@ def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
+def arc_to_target(px: float, py: float, yaw: float, tx: float, ty: float) -> tuple[float, float]:
+    """(alpha, kappa) for the target (tx, ty) seen from (px, py) at heading ``yaw``: the
+    bearing error alpha [rad] in [-pi, pi) and the curvature kappa = 2 sin(alpha) / L [1/m]
+    of the arc tangent to the heading through it (L: the distance, at least 1e-6 m).
+    Plain floats: the pursuit law runs it H times per cycle."""
+    dx, dy = tx - px, ty - py
+    alpha = wrap_angle(math.atan2(dy, dx) - yaw)
+    return alpha, 2.0 * math.sin(alpha) / max(math.hypot(dx, dy), 1e-6)
+
+
 class SkiStuntController:
     """Algorithm 1. Build once per scenario (the QP is built once per horizon and obstacle
     count); call ``reset`` then ``step`` every ``config.dt``."""
@@ -297,14 +307,8 @@ class SkiStuntController:
             # 1.5 m/s, where the shorter look-ahead also left the obstacle chord behind)
             lookahead_m = self.cfg.lookahead_s * max(speed, self._line_speed_uncapped or 0.0)
             tx, ty = self._line_pursuit_point(px, py, lookahead_m, ref)
-        dx, dy = tx - px, ty - py
-        dist = max(math.hypot(dx, dy), 1e-6)
-        alpha = wrap_angle(math.atan2(dy, dx) - yaw)
-        kappa_goal = 2.0 * math.sin(alpha) / dist  # the arc through the target
-        ahead_limit = math.pi / 2
-        if ref.kind == "line" and self._line_point_ahead:
-            ahead_limit += LINE_AHEAD_HYSTERESIS
-        ahead = abs(alpha) <= ahead_limit
+        alpha, kappa_goal = arc_to_target(px, py, yaw, tx, ty)
+        ahead = abs(alpha) <= (self._line_ahead_limit() if ref.kind == "line" else math.pi / 2)
         if ref.kind == "line":
             self._last_line_point_ahead = ahead  # the state's own, for the hysteresis
         # Target straight behind: turn LEFT, deliberately (the side with the larger roll
@@ -370,15 +374,17 @@ class SkiStuntController:
         px, py = float(state.x), float(state.y)
         uncapped = self._line_speed_uncapped or ref.speed
         tx, ty = self._line_pursuit_point(px, py, cfg.lookahead_s * uncapped, ref)
-        dist = math.hypot(tx - px, ty - py)
-        alpha = wrap_angle(math.atan2(ty - py, tx - px) - state.yaw)
-        ahead_limit = math.pi / 2 + (LINE_AHEAD_HYSTERESIS if self._line_point_ahead else 0.0)
-        if dist < 1e-6 or abs(alpha) > ahead_limit or alpha == 0.0:
+        alpha, kappa = arc_to_target(px, py, state.yaw, tx, ty)
+        if abs(alpha) > self._line_ahead_limit() or kappa == 0.0:
             return math.inf
-        kappa = 2.0 * math.sin(alpha) / dist
         roll_limit = -cfg.roll_min if kappa > 0 else cfg.roll_max
         a_side = self.p.gravity * math.tan(max(roll_limit, 0.0))
         return max(math.sqrt(a_side / abs(kappa)), cfg.turn_speed_min)
+
+    def _line_ahead_limit(self) -> float:
+        """|alpha| [rad] up to which a line's pursuit point counts as ahead: pi / 2, and
+        ``LINE_AHEAD_HYSTERESIS`` more while it was ahead last cycle."""
+        return math.pi / 2 + (LINE_AHEAD_HYSTERESIS if self._line_point_ahead else 0.0)
 
     def _past_obstacles(self, ox: float, oy: float, ux: float, uy: float, s: float) -> float:
         """The pursuit point's arc length ``s`` [m] along the line (origin o, unit direction
@@ -798,11 +804,16 @@ class SkiStuntController:
             roll_mu=float(mu[2]),
             roll_e_offset=self._bem_offset,
         )
+        # The last plan's yaw rate. The plan-rate limit is taken about it clipped into this
+        # cycle's band: a plan made under another band (four wheels, before the handover)
+        # would otherwise make the limit and the band disjoint, and the QP infeasible from
+        # then on (the shifted old plan kept).
+        u_yaw_last_plan = float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1])
+        u_yaw_prev = min(max(u_yaw_last_plan, u_lo), u_hi)
         if not balance:  # four wheels: no roll loop; the truck turns at the planned yaw rate
             # (the earlier K1 = 0 form predicted no steady lateral acceleration at all, so
             # the plan on four wheels barely turned: session 5)
-            u_prev = float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1])
-            s0[4], s0[5] = math.atan(-speed * u_prev / p.gravity), 0.0
+            s0[4], s0[5] = math.atan(-speed * u_yaw_last_plan / p.gravity), 0.0
             roll_model = kinematic_turn_model(p.gravity)
         mpc_obs = tuple(
             MpcObstacle(
@@ -829,13 +840,7 @@ class SkiStuntController:
             roll_band=band,
             speed_band=cfg.speed_band,
             brake_band=cfg.brake_band,
-            # inside this cycle's band: a plan made under another band (four wheels, before
-            # the handover) would otherwise make the rate limit and the band disjoint, and
-            # the QP infeasible from then on (the shifted old plan kept for good)
-            u_yaw_prev=min(
-                max(float(self._plan[0, 1]) if self._have_plan else float(u_bar[0, 1]), u_lo),
-                u_hi,
-            ),
+            u_yaw_prev=u_yaw_prev,
             u_yaw_step_max=p.gravity * cfg.plan_roll_rate_max * cfg.dt / speed,
         )
         # the yaw rate the target of the last cycle was computed for (bem_yaw_ki)
