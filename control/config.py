@@ -1,178 +1,266 @@
-"""Controller configuration: one frozen dataclass, SI units and radians.
+"""Controller configuration: one frozen section per layer, SI units and radians inside.
 
-Scenario files give angles in degrees; ``scenarios.spec`` converts them. Defaults are the
-paper's (Sec. IV-A) unless DESIGN.md says why not.
+    ControllerConfig
+      safety      roll band and roll-rate bound, roll barriers on/off      ([safety] in a file)
+      turns       what the truck can turn: plan roll rate, braking, speed range
+      guidance    which nominal law, speed loop, line catch-up, the paper law's tie-break
+      planner     the path planner: primitives, search budget, re-planning, path following
+      initiation  four wheels -> two: sharp turn or ramp                  ([initiation])
+      mpc         the CBF-MPC: horizon, weights, input bands, solver
+      barriers    CBF gains, uncertainty margins, slack, body reach
+      balance     BEM and roll law (eq 19-21), their integral terms
+      steering    steer from yaw rate, its limits
+      learning    how the GP residual enters
+
+Every field is declared with :func:`param`: its default (the one default of that quantity),
+its unit and its range live in the field's metadata, and ``scenarios.spec`` derives the
+scenario-file schema from them (a field in ``rad`` is written ``<name>_deg`` in a file,
+``rad/s`` ``<name>_deg_s``). Field names are unique across the ``[controller]`` sections
+(tested), so ``--set controller.kd=20`` names one quantity. Defaults are the paper's
+(Sec. IV-A) unless the field's doc says why not.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass
-from typing import Literal
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 CbfGains = Literal["poles", "paper"]
 MarginKind = Literal["none", "paper", "sigma"]
 BemMethod = Literal["newton", "gradient"]
 GpSteerRate = Literal["zero", "measured"]
 MpcBackend = Literal["clarabel", "cvxpy"]
+GuidanceKind = Literal["planner", "paper"]
+InitiationKind = Literal["none", "sharp-turn", "ramp"]
+
+# units whose file keys carry a suffix and are given in degrees
+ANGLE_UNITS: dict[str, tuple[str, float]] = {
+    "rad": ("_deg", math.pi / 180.0),
+    "rad/s": ("_deg_s", math.pi / 180.0),
+}
+
+
+def param(
+    default: Any,
+    unit: str = "",
+    doc: str = "",
+    *,
+    gt: float | None = None,
+    ge: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+) -> Any:
+    """A config field: ``default``, ``unit`` ("" for none, "rad", "rad/s", "m", ...), a
+    one-line ``doc``, and bounds checked when a scenario file sets it (for tuples, on every
+    element)."""
+    meta = {"unit": unit, "doc": doc, "gt": gt, "ge": ge, "le": le, "lt": lt}
+    if isinstance(default, (list, dict)):
+        raise TypeError("config defaults must be immutable")
+    return field(default=default, metadata=meta)
+
+
+def field_meta(f: dataclasses.Field) -> dict[str, Any]:  # type: ignore[type-arg]
+    return dict(f.metadata) if f.metadata else {"unit": "", "doc": ""}
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """The roll band the truck must stay in and the roll-rate bound (the paper's barriers).
+    The band used in a run is this one intersected with what the plant allows
+    (``Plant.roll_limits``) less ``stop_clearance``: ``control.turns.usable_roll_band``."""
+
+    roll_max: float = param(math.radians(10.0), "rad", "upper roll bound (toward rollover)", gt=0.0, le=math.radians(45.0))
+    roll_min: float = param(math.radians(-10.0), "rad", "lower roll bound on two wheels", ge=math.radians(-45.0), lt=0.0)
+    roll_rate_max: float = param(math.radians(50.0), "rad/s", "|roll rate| bound", gt=0.0)
+    roll_cbf: bool = param(True, "", "roll angle and roll-rate barriers on")
+    stop_clearance: float = param(math.radians(1.5), "rad", "the band ends this far short of a physical stop (training wheel): the roll overshoots its target by ~1 deg in the twin's turns (sensor noise, servo delay), and a truck on its stop cannot lean into a turn", ge=0.0)
+
+
+@dataclass(frozen=True)
+class TurnConfig:
+    """Limits of the turn set (``control.turns``) beyond the roll band."""
+
+    plan_roll_rate_max: float = param(math.radians(30.0), "rad/s", "BEM roll rate the MPC's plan may ask", gt=0.0)
+    path_roll_rate: float = param(math.radians(15.0), "rad/s", "how fast a planned path's lean may change: the roll follows its target through the MPC's plan-rate limit and the roll law's lag kd/kp, and on both plants a swing across the band takes ~1 s", gt=0.0)
+    brake_max: float = param(1.5, "m/s^2", "how fast the speed command may fall: braking on two wheels rolls the truck through the tyre forces (4 m/s^2 at a sharp-turn handover doubled the roll rate)", gt=0.0)
+    accel_max: float = param(1.5, "m/s^2", "acceleration a plan may ask of the drive", gt=0.0)
+    min_speed_two_wheel: float = param(1.5, "m/s", "slowest speed a plan uses on two wheels: steering per unit roll acceleration grows as 1/v^2", gt=0.0)
+    max_speed: float = param(4.5, "m/s", "fastest speed a plan uses", gt=0.0)
+    four_wheel_lateral_fraction: float = param(0.5, "", "on four wheels, plans turn at most this fraction of the lateral acceleration that lifts the inner wheels, g tan(phi_G)", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """The nominal planar law (Algorithm 1 line 4) and the speed command."""
+
+    guidance: GuidanceKind = param("planner", "", '"planner": plan a path and speed the truck can follow; "paper": head for the goal or line and let the barrier avoid')
+    speed_gain: float = param(2.0, "1/s", "planar speed loop u_v = k (v_cmd - v) of the nominal law", gt=0.0)
+    lookahead_s: float = param(2.0, "s", "look-ahead along a line reference, times the line's speed", gt=0.0)
+    catch_up_factor: float = param(1.4, "", "on a line, speed up to this times the line's speed when behind", ge=1.0)
+    catch_up_gain: float = param(0.5, "1/s", "on a line, speed = line speed + this x along-track error", ge=0.0)
+    heading_gain: float = param(1.0, "", "paper law: gain on the pursuit curvature", gt=0.0)
+    tie_break_width: float = param(0.15, "", "paper law: head-on if the obstacle centre lies within this x rho of the heading line (DESIGN 2 item 3)", ge=0.0)
+    tie_break_fraction: float = param(1.0, "", "paper law: the head-on left bias, as a fraction of the left yaw-rate bound", ge=0.0)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The guidance planner (``control.planner``) and its path follower (``control.follower``)."""
+
+    primitive_s: float = param(0.5, "s", "duration of one motion primitive", gt=0.0)
+    line_lookahead_s: float = param(6.0, "s", "a line's planning target lies this long (x the line's speed) past the truck's projection on it, and past any obstacle there: far enough that reaching it never needs a loop", gt=0.0)
+    speed_step: float = param(0.5, "m/s", "speed grid of the search (a primitive changes speed by at most one step)", gt=0.0)
+    clearance: float = param(0.5, "m", "plans keep this much more than the barrier's keep-out radius, for the tracking error", ge=0.0)
+    horizon_s: float = param(8.0, "s", "a plan reaches its target or ends this far ahead, the distance round the obstacles standing in for the rest (it is re-made every replan_period_s)", gt=0.0)
+    max_expansions: int = param(240, "", "search budget (nodes expanded) of one plan", ge=1)
+    heuristic_weight: float = param(1.2, "", "weighted A*: f = g + w h", ge=1.0)
+    replan_period_s: float = param(0.25, "s", "re-plan this often", gt=0.0)
+    replan_offset: float = param(0.75, "m", "re-plan at once when the truck is this far from the plan", gt=0.0)
+    replan_heading: float = param(math.radians(30.0), "rad", "... or its heading this far from the plan's", gt=0.0)
+    keep_plan_margin: float = param(0.5, "s", "a new plan replaces the current one only if it is this much faster (a plan that flips between near-equal routes goes nowhere)", ge=0.0)
+    follow_bandwidth: float = param(1.0, "1/s", "path following: natural frequency of the lateral error", gt=0.0)
+    follow_damping: float = param(0.9, "", "path following: damping ratio", gt=0.0)
+    follow_preview_s: float = param(0.6, "s", "curvature and speed are read this far ahead on the plan: the truck's turn follows a commanded curvature about that late (the roll law's ramp lag kd/kp = 0.34 s, plus the MPC's plan-rate limit and the lean's non-minimum-phase start)", ge=0.0)
+    turn_fraction: float = param(0.7, "", "plans use this fraction of the turn set's lateral acceleration: the rest is the follower's, and at the band's edge the roll stays short of it (the twin holds ~3.2 of 3.5 deg)", gt=0.0, le=1.0)
+
+
+@dataclass(frozen=True)
+class InitiationConfig:
+    """Four wheels -> two. ``sharp-turn``: at a planned point, not before ``start_s``, steer
+    to ``steer`` (left lifts the left wheels) and hand over to the balance law once the roll
+    passes ``handover_roll`` (DESIGN 2b: holding the steer after lift-off rolls the truck
+    over). ``ramp``: drive straight over the ramp at ``ramp_speed``."""
+
+    kind: InitiationKind = param("none", "", "how a four-wheel start gets onto two wheels")
+    start_s: float = param(0.0, "s", "the sharp turn begins at the planned point, not before this", ge=0.0)
+    steer: float = param(math.radians(30.0), "rad", "sharp-turn steer, > 0 = left", gt=0.0, le=math.radians(45.0))
+    handover_roll: float = param(math.radians(-25.0), "rad", "balance control takes over above this roll", gt=-math.pi / 2, le=0.0)
+    speed_up_s: float = param(1.5, "s", "paper law: the truck speeds up to the lift speed this long before start_s", ge=0.0)
+    timeout_s: float = param(4.0, "s", "a sharp turn or ramp that has not put the truck on two wheels this long after it began has failed", gt=0.0)
+    lift_speed_margin: float = param(1.2, "", "enter the sharp turn at this times the model's lift speed sqrt(g tan(phi_G) l1 / tan(steer))", ge=1.0)
+    lift_speed_ramp: float = param(1.0, "m/s^2", "while the turn has not lifted the wheels, the speed command rises this fast (the model's lift speed is a guess: tyre slip raises it, DESIGN 2b)", ge=0.0)
+    max_lift_speed: float = param(5.5, "m/s", "... up to this", gt=0.0)
+    lift_detect_roll: float = param(math.radians(3.0), "rad", "the wheels count as lifted this far above -phi_G", gt=0.0)
+    ramp_speed: float = param(3.5, "m/s", "speed over a ramp (DESIGN 2b: a 0.15 m ramp lifts the truck at 3-4 m/s)", gt=0.0)
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """The CBF-MPC (eq 18, ``control.mpc``): horizon, weights, input bands, solver."""
+
+    horizon: int = param(5, "", "MPC horizon H", ge=1, le=50)
+    w_state: tuple[float, float, float, float, float, float] = param((20.0, 20.0, 20.0, 10.0, 10.0, 10.0), "", "W1 on e = chi_d - chi, chi = [x, y, roll, x_dot, y_dot, roll_dot] (paper)", ge=0.0)
+    w_input: tuple[float, float] = param((5.0, 5.0), "", "W2 on u_s - u_nom (paper)", ge=0.0)
+    speed_band: float = param(0.2, "m/s^2", "the MPC may change u_v this much from the speed loop's", ge=0.0)
+    brake_band: float = param(1.3, "m/s^2", "... and brake this much more; that braking is applied to the speed command (0: the paper's constant speed)", ge=0.0)
+    backend: MpcBackend = param("clarabel", "", '"clarabel": the condensed QP through Clarabel directly; "cvxpy": the same QP through cvxpy Parameters')
+
+
+@dataclass(frozen=True)
+class BarrierConfig:
+    """CBF gains (DESIGN 2 item 2), the uncertainty margins (item 8), slack, body reach."""
+
+    use_cbf: bool = param(True, "", "obstacle barriers (set by --no-cbf)")
+    cbf_gains: CbfGains = param("poles", "", '"poles": real poles -p1, -p2, h_dd + (p1 + p2) h_d + p1 p2 h >= 0; "paper": gamma = [1, 1.5] (complex poles)')
+    obstacle_poles: tuple[float, float] = param((1.0, 2.0), "1/s", "obstacle HOCBF poles", gt=0.0)
+    roll_poles: tuple[float, float] = param((8.0, 8.0), "1/s", "roll-angle HOCBF poles", gt=0.0)
+    roll_rate_pole: float = param(8.0, "1/s", "first-order CBF on the roll rate", gt=0.0)
+    paper_gamma: tuple[float, float] = param((1.0, 1.5), "", "the paper's (gamma_0 on h, gamma_1 on h_dot)", ge=0.0)
+    sampled_rate_margin: float = param(0.05, "", "the filter's roll-rate bound shrinks by this fraction: its CBF holds in continuous time, the input is held for dt (3 %: paper-c peaked at 50.3 deg/s; 5 %: 49.3)", ge=0.0, lt=1.0)
+    margin: MarginKind = param("sigma", "", '"sigma": rho + z sigma T^2 / 2; "paper": sigma^2 off h; "none"')
+    margin_probability: float = param(0.95, "", "eta of the sigma margin", gt=0.5, lt=1.0)
+    margin_time: float = param(1.0, "s", "T of the obstacle sigma margin", gt=0.0)
+    roll_margin_time: float = param(0.0, "s", "T of the roll bound's sigma margin; 0 = off (on the twin it took 1-2 deg of the +3.5 deg band and, moving with sigma, threw a truck near the edge off two wheels)", ge=0.0)
+    slack_weight: float = param(1.0e4, "", "L1 weight per barrier per step", gt=0.0)
+    footprint_radius: float = param(0.0, "m", "how far the body reaches beyond C2 in the plane; added to every obstacle's buffer (the twin reports its own)", ge=0.0)
+
+
+@dataclass(frozen=True)
+class BalanceConfig:
+    """BEM (eq 19-20) and roll law (eq 21), with two integral terms the paper does not have."""
+
+    kp: float = param(35.0, "1/s^2", "roll law P gain (paper)", ge=0.0)
+    kd: float = param(12.0, "1/s", "roll law D gain: 12 ~ 2 sqrt(kp) is critically damped; the paper's 20 is overdamped (the roll trails the BEM by ~0.5 s)", ge=0.0)
+    gain_schedule_speed: float = param(0.0, "m/s", "> 0 scales kp, kd by (v / this)^2 below it", ge=0.0)
+    roll_ki: float = param(20.0, "1/s^3", "integral of roll - roll_e: the nominal model's drift error leaves a steady offset (0 = off)", ge=0.0)
+    roll_ki_limit: float = param(3.0, "rad/s^2", "bound of the roll integral's contribution", ge=0.0)
+    roll_ki_band: float = param(math.radians(1.0), "rad", "integrate only while |roll - roll_e| < this (conditional anti-windup)", gt=0.0)
+    roll_ki_leak_s: float = param(0.5, "s", "outside that band the integral decays with this time constant (a held one can park the roll outside the band)", gt=0.0)
+    bem_yaw_ki: float = param(0.5, "1/s", "yaw-rate integral on the BEM target: d delta/dt = ki (v/g) (r - u_yaw,plan); the truck turns at the planned rate where the BEM's map is off (0 = off)", ge=0.0)
+    bem_yaw_limit: float = param(math.radians(3.0), "rad", "bound of that correction", ge=0.0)
+    bem_feedforward: bool = param(False, "", "feed the plan's BEM rate and acceleration to the roll law (the MPC predicts the loop without it)")
+    bem_accel_max: float = param(20.0, "rad/s^2", "clip on that feed-forward acceleration", gt=0.0)
+    bem_method: BemMethod = param("newton", "", '"newton" from the closed form, or the paper\'s "gradient" descent (corrected, in degrees)')
+    bem_alpha: float = param(0.05, "", "gradient step of the paper's method", gt=0.0)
+    bem_eps: float = param(0.005, "", "its stopping threshold on F^2", gt=0.0)
+
+
+@dataclass(frozen=True)
+class SteeringConfig:
+    """Steer from yaw rate, tan(steer) = u_yaw l1 cos(roll + phi_G) / v, bounded (DESIGN 2 item 10)."""
+
+    steer_max: float = param(math.radians(30.0), "rad", "steer angle bound", gt=0.0, le=math.radians(60.0))
+    steer_rate_max: float = param(math.radians(400.0), "rad/s", "steer rate bound", gt=0.0)
+    min_speed: float = param(0.5, "m/s", "speed floor of steer-from-yaw-rate (singular at v = 0)", gt=0.0)
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    """How the GP residual enters the controller."""
+
+    use_gp: bool = param(True, "", "use the residual model (set by --no-gp)")
+    gp_in_roll_law: bool = param(True, "", "the GP roll mean in the roll law and the roll filter")
+    gp_input_iterations: int = param(0, "", "fixed-point steps for the GP term's steer dependence in the roll law", ge=0)
+    gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt')
+    gp_planar: bool = param(True, "", "the GP's lateral planar mean in the prediction and the nominal law")
+
+
+SECTIONS: tuple[str, ...] = (
+    "turns",
+    "guidance",
+    "planner",
+    "mpc",
+    "barriers",
+    "balance",
+    "steering",
+    "learning",
+)  # the [controller] table of a scenario file; safety and initiation have their own
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """All knobs of ``control.controller.SkiStuntController``.
+    """All of the controller's settings, one section per layer (module docstring)."""
 
-    CBF gains: ``cbf_gains = "poles"`` uses real negative poles -p1, -p2 for the
-    high-order CBF  h_dd + (p1 + p2) h_d + p1 p2 h >= 0  (DESIGN 2, item 2);
-    ``"paper"`` uses the paper's gamma = [1, 1.5]  (h_dd + 1.5 h_d + 1.0 h >= 0, complex
-    poles: h may dip below zero even with a perfect model).
-    """
-
-    horizon: int = 5
-    dt: float = 0.02  # control period [s]
-    # MPC weights (paper: W1 = diag(20, 20, 20, 10, 10, 10), W2 = diag(5, 5)) on
-    # e = chi_d - chi, chi = [x, y, roll, x_dot, y_dot, roll_dot], and e_u = u_s - u_nom.
-    w_state: tuple[float, float, float, float, float, float] = (20.0, 20.0, 20.0, 10.0, 10.0, 10.0)
-    w_input: tuple[float, float] = (5.0, 5.0)
-    # Barriers
-    use_cbf: bool = True  # obstacle barriers
-    use_roll_cbf: bool = True  # roll angle and roll rate barriers
-    cbf_gains: CbfGains = "poles"
-    obstacle_poles: tuple[float, float] = (1.0, 2.0)  # [1/s]; psi(0) >= 0 head-on needs larger
-    roll_poles: tuple[float, float] = (8.0, 8.0)  # [1/s]
-    roll_rate_pole: float = 8.0  # [1/s] first-order CBF on roll rate
-    # The filter's roll-rate bound is shrunk by this fraction: its CBF holds in continuous
-    # time, but the input is held for dt = 20 ms. With 3 % paper-c's rate still overshot
-    # 50 deg/s by 0.6 % (50.3 deg/s, `skistunt run paper-c`); with 5 % it peaks at 49.3.
-    sampled_rate_margin: float = 0.05
-    paper_gamma: tuple[float, float] = (1.0, 1.5)  # (gamma_0 on h, gamma_1 on h_dot)
-    roll_max: float = math.radians(10.0)  # [rad] upper roll bound (toward rollover)
-    roll_min: float = math.radians(-10.0)  # [rad] lower bound for the two-wheel plan
-    roll_rate_max: float = math.radians(50.0)  # [rad/s]
-    margin: MarginKind = "sigma"
-    margin_probability: float = 0.95  # eta for the "sigma" margin
-    margin_time: float = 1.0  # [s] T_m of the "sigma" margin, delta = z sigma T_m^2 / 2
-    # [s] T_m of the roll bound's "sigma" margin, delta = z sigma_roll T_m^2 / 2 [rad]; 0 (the
-    # default) turns it off, the obstacle margin stays. On the twin the GP's roll sigma at
-    # the controller's states is 0.4-0.7 rad/s^2, chatter more than model error, and with
-    # the roll loop's own time (T = sqrt(2 / kp) = 0.24 s, the steady error a / kp of a
-    # constant acceleration error a) that is 1.1-1.9 deg of the +3.5 deg band. Worse, the
-    # margin moves with sigma: a state near the band's edge is suddenly outside it and the
-    # filter steers hard to get back (twin-circle seed 15, observed roll +2 deg from the
-    # calibration error: thrown off two wheels within 2 s). T_m = 1 s took the whole band.
-    roll_margin_time: float = 0.0
-    slack_weight: float = 1.0e4  # L1 weight per barrier per step
-    # [m] how far the vehicle's body reaches beyond C2 in the ground plane; added to every
-    # obstacle's buffer. 0 for the paper's point model; ~0.66 m for the MuJoCo truck (C2 is
-    # its rear-right contact point, the front-left chassis corner is 0.66 m away on two
-    # wheels), or its geoms touch an obstacle while h >= 0.
-    footprint_radius: float = 0.0
-    # Roll law (eq 21) and speed scheduling of its gains
-    # kd: the paper's kd = 20 with kp = 35 is overdamped (poles -1.9 and -18 1/s): the roll
-    # trails the BEM target by ~0.5 s and the truck overshoots every turn. kd = 12 ~ 2 sqrt(kp)
-    # is critically damped (double pole at -5.9 1/s). Set kd = 20 to run the paper's value.
-    kp: float = 35.0  # [1/s^2]
-    kd: float = 12.0  # [1/s]
-    # Integral action on the roll error: the nominal model's drift error leaves a steady
-    # roll offset (~0.25-1 deg short of the BEM in the twin's right turns, where the band is
-    # only +3.5 deg, so turns come out weaker than planned and the goal approach loops).
-    # Integrated only within roll_ki_band of the target (conditional anti-windup): with
-    # integration everywhere, the sharp-turn handover and the slalom's swings wound it up
-    # and twin-slalom fell to 16/20; within 1 deg, 20/20 (session 3). 0 turns it off.
-    roll_ki: float = 20.0  # [1/s^3]
-    roll_ki_limit: float = 3.0  # [rad/s^2] bound of the integral's contribution
-    roll_ki_band: float = math.radians(1.0)  # [rad] integrate only while |roll - roll_e| < this
-    # Outside the band the integral decays with this time constant instead of being held: a
-    # held term of up to roll_ki_limit / kp (~5 deg) can park the roll outside the band for
-    # good (the P term cancelled by the frozen integral, so neither moves; seen on twin-slalom
-    # once the BEM target itself was corrected by bem_yaw_ki). math.inf holds it.
-    roll_ki_leak_s: float = 0.5  # [s]
-    # Integral action on the yaw rate, through the BEM target: the BEM maps the planned yaw
-    # rate to a roll with the model (+ GP); where that map is wrong the roll law holds the
-    # target and the truck turns at another rate (twin-obstacle at 1.5 m/s: ~1/3 of the
-    # planned right turn, so the goal approach spirals out). The target is corrected by
-    #   d(delta)/dt = bem_yaw_ki (v / g) (yaw_rate - u_yaw,plan),  |delta| <= bem_yaw_limit
-    # (v / g = -d roll_e / d u_yaw of the nominal BEM near 0, so the yaw error decays at
-    # ~bem_yaw_ki), integrated only while the roll is within roll_ki_band of its target
-    # (the same conditional anti-windup: in a transient the yaw rate is the roll law's).
-    # The corrected target is still clipped to the roll band. 0 turns it off.
-    bem_yaw_ki: float = 0.5  # [1/s]
-    bem_yaw_limit: float = math.radians(3.0)  # [rad]
-    gain_schedule_speed: float = 0.0  # [m/s]; > 0 scales kp, kd by (v / this)^2 below it
-    # Steering and speed
-    steer_max: float = math.radians(30.0)  # [rad]
-    steer_rate_max: float = math.radians(400.0)  # [rad/s]
-    min_speed: float = 0.5  # [m/s] floor for steer-from-yaw-rate (singular at v = 0)
-    speed_gain: float = 2.0  # [1/s] planar nominal speed loop
-    heading_gain: float = 1.0  # gain on the pure-pursuit curvature of the nominal law
-    # A goal that needs more than this fraction of the roll-limited curvature is driven away
-    # from (straight) until it can be reached with margin: the roll loop lags the plan.
-    goal_kappa_fraction: float = 1.0
-    lookahead_s: float = 2.0  # [s] look-ahead along a line reference
-    catch_up_factor: float = 1.4  # line tracking: speed up to this x the line's speed when behind
-    # [m/s^2] how fast the speed command may fall: braking a truck on two wheels pitches and
-    # rolls it through the tyre forces, which the roll model leaves out (a 4 m/s^2 brake at
-    # the handover of a sharp turn took the twin's roll rate from 33 to 70 deg/s).
-    speed_cmd_rate_max: float = 1.5
-    goal_tolerance: float = 0.5  # [m]
-    plan_roll_rate_max: float = math.radians(30.0)  # [rad/s] BEM roll rate the plan may ask
-    speed_band: float = 0.2  # [m/s^2] MPC may change u_v this much from the speed loop
-    # [m/s^2] and may brake this much more: the plan's u_v below the speed loop's is then
-    # applied (speed command + (u_v - u_v,nom) / speed_gain, still within
-    # speed_cmd_rate_max), so an obstacle barrier can slow the truck where no turn clears.
-    # 1.3 + speed_band = speed_cmd_rate_max. 0: the planned u_v only shapes the MPC's own
-    # prediction (the paper holds v constant).
-    brake_band: float = 1.3
-    # Slow for a turn the roll band cannot make at this speed (line references). In the
-    # balance phase, with the line's pursuit point ahead at bearing alpha and
-    # distance L, the arc through it has curvature kappa = 2 sin(alpha) / L and needs the
-    # lateral acceleration v^2 |kappa|; the band allows a_side = g tan(roll limit) on that
-    # side (right: roll_max, 3.5 deg -> 0.6 m/s^2, a 26 m radius at 3.9 m/s; left: -roll_min).
-    # Where v^2 |kappa| > a_side the speed command is capped at sqrt(a_side / |kappa|), not
-    # below turn_speed_min (the braking itself within speed_cmd_rate_max). Without it a line
-    # run catching up at 1.4 x 2.8 m/s could not turn right between twin-slalom's obstacles
-    # and looped round them. L (here and in the pursuit law) is lookahead_s x the speed the
-    # line loop asks for before the cap: at the truck's own speed it would shrink as the
-    # truck slows, the cap would chase itself down, and the point could fall behind the
-    # truck (a loop). False: the paper's constant speed and the truck's own look-ahead.
-    slow_for_turns: bool = True
-    turn_speed_min: float = 1.5  # [m/s]
-    tie_break_width: float = 0.15  # head-on if the centre is within this x rho of the heading line
-    tie_break_fraction: float = 1.0  # left bias, as a fraction of the BEM yaw-rate bound
-    # [m] an obstacle to be passed on its left is seen by the barrier as a larger disc whose
-    # centre lies this far right of the heading line (controller._committed_obstacle)
-    pass_side_clearance: float = 0.3
-    bem_feedforward: bool = False  # feed the plan's BEM rate and acceleration to the roll law
-    bem_accel_max: float = 20.0  # [rad/s^2] clip on the plan's BEM acceleration feed-forward
-    # Learning
-    use_gp: bool = True
-    gp_in_roll_law: bool = True  # use the GP roll mean in the roll law and the roll filter
-    gp_input_iterations: int = 0  # fixed-point steps for the GP term's steer dependence (roll law)
-    # The steer rate the GP is queried at. "zero": the quasi-steady residual mu(x, steer, 0).
-    # The roll model (eq 7) has no steer-rate input, but the twin's roll does respond to it
-    # (the yaw-acceleration term, DESIGN 2b, ~0.6 yaw_dd), and a GP that learned it, queried
-    # at the rate the controller has just applied, closes a loop through the steering: a
-    # 20 ms step of u_yaw moves the learned term ~5x as much as the nominal steer term, and
-    # the law's cancellation oscillates (156 deg/s median steer rate on twin-obstacle).
-    # "measured": (steer - steer_prev) / dt, the paper's literal reading.
-    gp_steer_rate: GpSteerRate = "zero"
-    # Use the GP's planar mean (its part normal to the heading) in the MPC prediction and the
-    # nominal law; its sigma feeds the obstacle margin either way.
-    gp_planar: bool = True
-    # BEM (DESIGN 2, item 4)
-    bem_method: BemMethod = "newton"
-    bem_alpha: float = 0.05  # gradient step of the paper's method (in degrees, see bem.py)
-    bem_eps: float = 0.005
-    # Solver
-    backend: MpcBackend = "clarabel"
+    dt: float = param(0.02, "s", "control period", gt=0.0)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    turns: TurnConfig = field(default_factory=TurnConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    initiation: InitiationConfig = field(default_factory=InitiationConfig)
+    mpc: MpcConfig = field(default_factory=MpcConfig)
+    barriers: BarrierConfig = field(default_factory=BarrierConfig)
+    balance: BalanceConfig = field(default_factory=BalanceConfig)
+    steering: SteeringConfig = field(default_factory=SteeringConfig)
+    learning: LearningConfig = field(default_factory=LearningConfig)
 
     def __post_init__(self) -> None:
-        if self.horizon < 1:
-            raise ValueError(f"controller.horizon must be >= 1, got {self.horizon}")
         if not self.dt > 0:
             raise ValueError(f"controller.dt must be > 0, got {self.dt}")
-        if not self.roll_ki_leak_s > 0:
-            raise ValueError(f"controller.roll_ki_leak_s must be > 0, got {self.roll_ki_leak_s}")
-        if not (self.bem_yaw_ki >= 0 and self.bem_yaw_limit >= 0):
-            raise ValueError("controller.bem_yaw_ki and bem_yaw_limit must be >= 0")
-        if not 0.5 < self.margin_probability < 1:
-            raise ValueError("controller.margin_probability must lie in (0.5, 1)")
+        if self.safety.roll_min >= self.safety.roll_max:
+            raise ValueError("safety.roll_min_deg must be below safety.roll_max_deg")
+
+    @property
+    def horizon(self) -> int:
+        return self.mpc.horizon
+
+    def replace(self, **sections: Any) -> ControllerConfig:
+        """A copy with whole sections or ``dt`` replaced."""
+        return dataclasses.replace(self, **sections)
+
+    def with_fields(self, section: str, **changes: Any) -> ControllerConfig:
+        """A copy with fields of one section changed: ``cfg.with_fields("balance", kd=20.0)``."""
+        return dataclasses.replace(
+            self, **{section: dataclasses.replace(getattr(self, section), **changes)}
+        )

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any
 
 
 @dataclass(frozen=True)
@@ -58,15 +57,3 @@ class TruckParams:
     def paper_nominal(cls) -> TruckParams:
         """The paper's simulation nominal model: Table I with J_t = 1 kg m^2 (Sec. IV-A)."""
         return cls(roll_inertia=1.0)
-
-    @classmethod
-    def from_model(cls, model: Any) -> TruckParams:
-        """Measure the parameters from a compiled MuJoCo truck model (``mujoco.MjModel``).
-
-        The measurement (mass, CoM relative to the stunt-side contact line, wheelbase, roll
-        inertia about the contact line) lives in ``twin.params`` because it needs MuJoCo;
-        this module stays MuJoCo-free and imports it only when called.
-        """
-        from twin.params import measure_truck_params  # lazy: control/ never imports mujoco
-
-        return measure_truck_params(model)

@@ -27,8 +27,8 @@ cmd_speed    m/s        commanded speed set-point (Command.speed)
 cmd_steer    rad        commanded steer set-point (Command.steer)
 ===========  =========  ==========================================================================
 
-This module does not import ``twin``: the scenario runner turns ``TruckState``,
-``Command`` and ``TrueAccelerations`` records into these arrays.
+This module does not import ``twin``: the scenario runner turns ``TruckState`` (from
+``control.types``), ``Command`` and ``TrueAccelerations`` records into these arrays.
 """
 
 from __future__ import annotations
@@ -39,18 +39,11 @@ from typing import Any
 
 import numpy as np
 
+from control.types import TruckState
+
+# the state columns are TruckState's (control.types, which learning/ may use)
 RAW_COLUMNS: tuple[str, ...] = (
-    "t",
-    "x",
-    "y",
-    "yaw",
-    "roll",
-    "roll_rate",
-    "speed",
-    "steer",
-    "yaw_rate",
-    "x_dot",
-    "y_dot",
+    *TruckState.field_names(),
     "steer_rate",
     "speed_rate",
     "x_dd",

@@ -1,4 +1,5 @@
-"""``skistunt bench``: time the whole control cycle per horizon and QP path, and the twin.
+"""``skistunt bench``: time the whole control cycle per horizon and QP path, the planner's
+guidance, and the twin.
 
 Per horizon H and path (``clarabel`` = the hand-assembled QP through Clarabel's
 ``update()``; ``cvxpy`` = the same QP through cvxpy Parameters (DPP) and Clarabel), the
@@ -9,7 +10,9 @@ pinned to one thread (DESIGN 2c: two threads on a contended 2-core machine cost 
 Reported as median, p95 and min in ms (the machine is shared: the min shows the cost
 without preemption), the median solve time (QP check, assembly, update and Clarabel), the
 mean interior-point iteration count, and the ratio of the paths, all from one run.
-``twin_rtf``: simulated seconds per wall second (and per CPU second) of the MuJoCo twin
+``planner``: the whole cycle with the planner's guidance on ``PLANNER_SCENARIO`` at H = 5
+and 15: over all cycles, over those that did not plan, over those that re-planned, and the
+planning time alone (median and maximum). ``twin_rtf``: simulated seconds per wall second (and per CPU second) of the MuJoCo twin
 with a 20 ms control loop on one core.
 
 ``--json`` prints one JSON object on the last line.
@@ -25,60 +28,70 @@ from typing import Any
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from control.controller import SkiStuntController
-from scenarios.runner import RunOptions, load_residual, make_plant, nominal_params
-from scenarios.spec import (
-    controller_config,
-    controller_reference,
-    initiation_plan,
-    load_scenario,
-    obstacles,
-    start_pose,
-)
+from scenarios.runner import RunOptions, build_controller, load_residual, make_plant
+from scenarios.spec import controller_config, controller_reference, load_scenario, start_pose
 
 DEFAULT_HORIZONS = (1, 5, 10, 15)
+PLANNER_SCENARIO = "offset-pair"  # the planner's guidance past two offset obstacles
+PLANNER_HORIZONS = (5, 15)
 
 
-def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -> dict[str, float]:
-    spec = load_scenario(
-        "paper-a", [f"controller.horizon={horizon}", f'controller.backend="{backend}"']
-    )
+def _cycles(name: str, overrides: list[str], cycles: int, warmup: int = 50) -> dict[str, np.ndarray]:
+    """Per-cycle diagnostics of the controller driving ``name`` on the analytic plant with the
+    default GP (the plant restarted whenever the run ends), after ``warmup`` cycles."""
+    spec = load_scenario(name, overrides)
     opts = RunOptions(plant="analytic", seed=0, out_dir=None, use_gp=True)  # type: ignore[arg-type]
     residual = load_residual("analytic", opts)
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
-    ctl = SkiStuntController(
-        nominal_params("analytic"), cfg, obstacles(spec), residual, initiation_plan(spec)
-    )
     ref = controller_reference(spec)
-    times: list[float] = []
-    solve: list[float] = []
-    iters: list[int] = []
-    while len(times) < cycles + warmup:
+    rows: dict[str, list[float]] = {"cycle": [], "solve": [], "iters": [], "replanned": [], "plan": []}
+    while len(rows["cycle"]) < cycles + warmup:
         plant = make_plant(spec, "analytic")
         state = plant.reset(start_pose(spec))
+        ctl, _ = build_controller(spec, "analytic", plant, cfg, residual)
         ctl.reset(state)
         for _ in range(round(spec.duration_s / cfg.dt)):
             cmd, diag = ctl.step(state, ref)
-            times.append(diag.cycle_ms)
-            solve.append(diag.solve_ms)
-            iters.append(diag.solver_iterations)
+            for k, v in (("cycle", diag.cycle_ms), ("solve", diag.solve_ms), ("iters", diag.solver_iterations),
+                         ("replanned", diag.replanned), ("plan", diag.plan_ms)):  # fmt: skip
+                rows[k].append(float(v))
             plant.apply(cmd)
             state = plant.advance(cfg.dt)
-            if math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) < spec.goal.tolerance_m:
+            if spec.goal is not None and math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) < spec.goal.tolerance_m:
                 break
-            if len(times) >= cycles + warmup:
+            if len(rows["cycle"]) >= cycles + warmup:
                 break
-    t = np.array(times[warmup:])
-    s = np.array(solve[warmup:])
-    it = np.array(iters[warmup:])
+    return {k: np.array(v[warmup:]) for k, v in rows.items()}
+
+
+def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -> dict[str, float]:
+    """The whole cycle on the paper's scenario A (the paper's guidance), median / p95 / min [ms]."""
+    r = _cycles("paper-a", [f"controller.horizon={horizon}", f'controller.backend="{backend}"'], cycles, warmup)
+    t = r["cycle"]
     return {
         "median": float(np.median(t)),
         "p95": float(np.percentile(t, 95)),
         "min": float(np.min(t)),
-        "solve_median": float(np.median(s)),
-        "iterations_mean": float(np.mean(it)),
+        "solve_median": float(np.median(r["solve"])),
+        "iterations_mean": float(np.mean(r["iters"])),
         "cycles": int(t.size),
     }
+
+
+def time_planner(horizon: int, cycles: int) -> dict[str, float]:
+    """The whole cycle with the planner's guidance (``PLANNER_SCENARIO``): median over all
+    cycles, over those that did not plan and those that did, and the planning time itself."""
+    r = _cycles(PLANNER_SCENARIO, [f"controller.horizon={horizon}"], cycles)
+    t, re = r["cycle"], r["replanned"] > 0
+    out = {"median": float(np.median(t)), "p95": float(np.percentile(t, 95)), "cycles": int(t.size)}
+    out["median_without_plan"] = float(np.median(t[~re])) if np.any(~re) else math.nan
+    if np.any(re):
+        out.update(
+            replanning_cycles=int(re.sum()), replan_cycle_median=float(np.median(t[re])),
+            replan_cycle_max=float(np.max(t[re])), plan_ms_median=float(np.median(r["plan"][re])),
+            plan_ms_max=float(np.max(r["plan"][re])),
+        )  # fmt: skip
+    return out
 
 
 def main(args: Any) -> int:
@@ -99,6 +112,18 @@ def main(args: Any) -> int:
                 print(
                     f"H = {h:2d}  fast path median {c['median']:6.2f} ms  p95 {c['p95']:6.2f}   "
                     f"cvxpy median {x['median']:6.2f} ms  p95 {x['p95']:6.2f}   ratio {row['cvxpy_over_clarabel']:4.1f}",
+                    file=sys.stderr,
+                )
+        out["planner"] = {"scenario": PLANNER_SCENARIO}
+        for h in PLANNER_HORIZONS:
+            row = time_planner(h, cycles)
+            out["planner"][f"H{h}"] = row
+            if not args.json:
+                print(
+                    f"planner H = {h:2d}  cycle median {row['median']:5.2f} ms (without a plan "
+                    f"{row['median_without_plan']:5.2f})  re-planning cycle median "
+                    f"{row.get('replan_cycle_median', math.nan):5.2f} max {row.get('replan_cycle_max', math.nan):5.2f}  "
+                    f"plan median {row.get('plan_ms_median', math.nan):5.2f} max {row.get('plan_ms_max', math.nan):5.2f}",
                     file=sys.stderr,
                 )
         from twin.bench import real_time_factor

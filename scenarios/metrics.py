@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from control.config import ControllerConfig
+from control.config import BarrierConfig, ControllerConfig
 from scenarios.spec import ScenarioSpec
 
 SLACK_EPS = 1e-6  # a cycle "used slack" when slack_sum exceeds this
@@ -177,7 +177,10 @@ def summarize(
     final_goal = tracking_rms = final_track = None
     if n and spec.goal is not None:
         dist = np.hypot(x - spec.goal.x, y - spec.goal.y)
-        reached_goal = bool(np.nanmin(dist) <= spec.goal.tolerance_m)
+        at_goal = dist <= spec.goal.tolerance_m
+        if spec.initiation.kind != "none" and "two_wheel" in trajectory:
+            at_goal &= trajectory["two_wheel"].astype(bool)  # a stunt's goal counts on two wheels
+        reached_goal = bool(np.any(at_goal))
         final_goal = float(dist[-1])
     elif spec.goal is not None:
         reached_goal = False
@@ -238,7 +241,7 @@ def summarize(
     filt = _bool_col(trajectory, "filter_active", n)
 
     first_two = float(t[np.argmax(two)]) if two.any() else None
-    cbf_gains = spec.controller.get("cbf_gains", ControllerConfig.cbf_gains)
+    cbf_gains = spec.controller.get("cbf_gains", BarrierConfig.cbf_gains)
 
     return {
         "scenario": spec.name,

@@ -13,21 +13,24 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from control.config import ControllerConfig
 from control.controller import Diagnostics, SkiStuntController
 from control.params import TruckParams
 from control.residual import ResidualModel
+from control.turns import usable_roll_band
+from control.types import RollBand
 from scenarios import metrics, plots, recording, results
 from scenarios.spec import (
+    ScenarioError,
     ScenarioSpec,
     controller_config,
     controller_reference,
-    initiation_plan,
     obstacles,
     ramp,
     start_pose,
@@ -95,6 +98,60 @@ def load_residual(plant_name: str, options: RunOptions) -> ResidualModel | None:
     return residual_for_plant(plant_name, options.gp_path)
 
 
+@dataclass(frozen=True)
+class BandChoice:
+    """The roll band a run uses: the scenario's, what the plant allows, the result."""
+
+    scenario: RollBand
+    physical: RollBand | None
+    used: RollBand
+
+    @property
+    def narrowed(self) -> bool:
+        return self.used != self.scenario
+
+    @property
+    def note(self) -> str:
+        lo, hi = self.used.degrees()
+        slo, shi = self.scenario.degrees()
+        plo, phi = self.physical.degrees() if self.physical else (math.nan, math.nan)
+        return (
+            f"roll band narrowed to [{lo:.1f}, {hi:.1f}] deg from the scenario's [{slo:.1f}, {shi:.1f}]: "
+            f"the plant allows [{plo:.1f}, {phi:.1f}] deg (training wheel), less the stop clearance"
+        )
+
+
+def build_controller(
+    spec: ScenarioSpec,
+    plant_name: str,
+    plant: Plant,
+    cfg: ControllerConfig,
+    residual: ResidualModel | None,
+) -> tuple[SkiStuntController, BandChoice]:
+    """The controller for ``spec`` on ``plant`` (reset already): the barriers grow obstacles by
+    the body's reach the plant reports, the roll band is the scenario's intersected with what
+    the plant allows (``control.turns.usable_roll_band``), the ramp is the scenario's, and the
+    sharp-turn lift model is the plant's characterisation where there is one."""
+    footprint = getattr(plant, "footprint_radius", None)
+    if footprint is not None:
+        b = cfg.barriers
+        cfg = cfg.with_fields("barriers", footprint_radius=max(b.footprint_radius, float(footprint())))
+    limits = getattr(plant, "roll_limits", None)
+    physical = limits() if limits is not None else None
+    scenario_band = RollBand(cfg.safety.roll_min, cfg.safety.roll_max)
+    try:
+        used = usable_roll_band(cfg.safety, physical)
+    except ValueError as exc:
+        raise ScenarioError(f"{spec.name}: {exc}") from None
+    from scenarios.characterise import load_lift_model
+
+    ctl = SkiStuntController(
+        nominal_params(plant_name), cfg, obstacles(spec), residual, band=used, ramp=ramp(spec),
+        lift=load_lift_model(plant_name),
+    )  # fmt: skip
+    return ctl, BandChoice(scenario_band, physical, used)
+
+
 def _row(
     state: TruckState,
     observed: TruckState,
@@ -150,6 +207,9 @@ def _row(
         "tie_break": diag.tie_break,
         "steer_saturated": diag.steer_saturated,
         "phase_balance": diag.phase == "balance",
+        "phase_initiate": diag.phase == "initiate",
+        "replanned": diag.replanned,
+        "plan_ms": diag.plan_ms,
         "solver_ok": diag.solver_status in ("solved", "almost_solved"),
         "ref_x": float(ref_xy[0]),
         "ref_y": float(ref_xy[1]),
@@ -205,15 +265,13 @@ def _run_scenario(
     state = plant.reset(start_pose(spec), seed=options.seed)
     # The barriers act on the point C2; a plant with a body (the twin) reports how far it
     # reaches beyond C2, and the controller grows every obstacle by that much.
-    footprint = getattr(plant, "footprint_radius", None)
-    if footprint is not None:
-        cfg = replace(cfg, footprint_radius=max(cfg.footprint_radius, float(footprint())))
-    ctl = SkiStuntController(
-        nominal_params(options.plant), cfg, obstacles(spec), residual, initiation_plan(spec)
-    )
+    ctl, band = build_controller(spec, options.plant, plant, cfg, residual)
+    if band.narrowed and options.progress:
+        print(band.note, file=sys.stderr)
     ref = controller_reference(spec)
     recorder = recording.open_recorder(options.rerun, out_dir, spec, plant, state.t)  # or None
     ctl.reset(state)
+    cfg = ctl.cfg
     rows: list[dict[str, float]] = []
     events: list[dict[str, Any]] = []
     interrupted, error = False, None
@@ -244,9 +302,13 @@ def _run_scenario(
                 )
             if flags.rolled_over:
                 break
+            if diag.initiation_timed_out:
+                events.append({"t": state.t, "kind": "initiation-timeout", "detail": ""})
+                break
             if (
                 goal_tol is not None
                 and math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) <= goal_tol
+                and (spec.initiation.kind == "none" or flags.two_wheel)  # a stunt's on two wheels
             ):
                 break
     except KeyboardInterrupt:
@@ -271,9 +333,13 @@ def _run_scenario(
         )
         summary["gp_model"] = residual.name if residual is not None else "none"
         summary["cbf_gains"] = ctl.obs_gains.source
-        summary["margin"] = cfg.margin
-        summary["kp"], summary["kd"] = cfg.kp, cfg.kd
-        summary["footprint_radius_m"] = cfg.footprint_radius
+        summary["margin"] = cfg.barriers.margin
+        summary["kp"], summary["kd"] = cfg.balance.kp, cfg.balance.kd
+        summary["footprint_radius_m"] = cfg.barriers.footprint_radius
+        summary["guidance"] = cfg.guidance.guidance
+        summary["roll_band_deg"] = list(band.used.degrees())
+        summary["roll_band_narrowed"] = band.narrowed
+        summary["plant_roll_limits_deg"] = list(band.physical.degrees()) if band.physical else None
         # before summary.json (written last, it marks a complete record); never raises
         summary.update(recording.finish(recorder, trajectory, events, summary))
         results.write_run(out_dir, summary, trajectory, events, spec)

@@ -28,31 +28,36 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
     [[obstacles]] x*, y*            float  centre [m]
                  radius*            float  R [m], > 0
                  buffer             float  the paper's R_eps [m], >= 0                  (0)
-    [controller] horizon            int    MPC horizon H, >= 1                            (5)
-                 <field>            any other ``control.config.ControllerConfig`` field by
-                                    name, type-checked; radian fields are given in degrees:
-                                    steer_max_deg, steer_rate_max_deg_s,
-                                    plan_roll_rate_max_deg_s
+    [controller] horizon            int    MPC horizon H, 1..50                           (5)
+                 <field>            any field of a controller section of
+                                    ``control.config`` (turns, guidance, planner, mpc,
+                                    barriers, balance, steering, learning) by name, e.g.
+                                    guidance = "paper", kd = 20, steer_max_deg = 25;
+                                    type, unit and range from the field's metadata
+                                    (radian fields are given in degrees, ``<name>_deg`` or
+                                    ``<name>_deg_s``); ``skistunt keys`` lists them all
     [safety]     roll_max_deg       float  upper roll bound [deg], in (0, 45]            (10)
                  roll_min_deg       float  lower roll bound [deg], in [-45, roll_max)   (-10)
                  roll_rate_max_deg_s float |roll rate| bound [deg/s], > 0                (50)
                  roll_cbf           bool   roll and roll-rate barriers on             (true)
+                                    (the run uses this band intersected with what the
+                                    plant allows, e.g. the twin's training wheel)
     [initiation] kind               str    "none" | "sharp-turn" | "ramp"           ("none")
-                 start_s            float  when the initiation starts [s], in [0, duration)  (0)
-                 steer_deg          float  sharp-turn steer [deg], 0 < |.| <= 45, + = left (30)
-                 handover_roll_deg  float  balance control takes over above this roll [deg],
-                                           in (-90, 0]                                  (-25)
-                 timeout_s          float  give up if not on two wheels after this [s], > 0 (3)
+                 start_s            float  the sharp turn begins at its planned point,
+                                           not before this [s], in [0, duration)       (0)
+                 steer_deg          float  sharp-turn steer [deg], in (0, 45], left   (30)
+                 handover_roll_deg  float  balance control takes over above this roll
+                                           [deg], in (-90, 0]                          (-25)
+                 timeout_s          float  a sharp turn not on two wheels after this
+                                           has failed [s], > 0                           (4)
+                 ramp_speed         float  speed over the ramp [m/s]                   (3.5)
+                 <field>            any other ``control.config.InitiationConfig`` field
                  ramp_distance_m    float  ramp foot ahead of the start along yaw [m], >= 0
                                            (where C2 is at start_s: start speed x start_s)
                  ramp_length_m      float  > 0                                          (0.8)
                  ramp_width_m       float  > 0                                          (0.3)
                  ramp_height_m      float  > 0                                         (0.15)
                  ramp_lateral_offset_m float ramp centre left of C2's path [m]          (0.5)
-                 pre_turn_deg       float  sharp turn toward a line or goal: in the 2 s
-                                           before start_s, on four wheels, face the
-                                           target's heading minus this, away from the
-                                           steer side [deg], in [0, 180]               (130)
     [success]    min_two_wheel_s    float  success also needs this long on two wheels [s],
                                            >= 0                                          (0)
     [analytic]   training_wheel     bool   the analytic plant's outrigger at +5 deg   (true)
@@ -81,8 +86,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from control.config import ControllerConfig
-from twin.interface import Obstacle, Ramp, StartPose
+from control.config import (
+    SECTIONS,
+    ControllerConfig,
+    InitiationConfig,
+    MpcConfig,
+    SafetyConfig,
+)
+from control.types import Obstacle, Ramp, Reference
+from scenarios import schema
+from twin.interface import StartPose
 
 PlantName = Literal["analytic", "twin"]
 StartModeName = Literal["two-wheel", "four-wheel"]
@@ -93,34 +106,30 @@ START_MODES: tuple[str, ...] = ("two-wheel", "four-wheel")
 INITIATION_KINDS: tuple[str, ...] = ("none", "sharp-turn", "ramp")
 REFERENCE_KINDS: tuple[str, ...] = ("line", "free")
 
-# ControllerConfig fields held in radians: in a scenario file they carry a unit suffix.
-# (A test checks that every field commented "[rad...]" in control/config.py is listed.)
-ANGLE_FIELDS: frozenset[str] = frozenset(
-    {"steer_max", "roll_ki_band", "bem_yaw_limit"}
-)  # given as <name>_deg
-ANGLE_RATE_FIELDS: frozenset[str] = frozenset(
-    {"steer_rate_max", "plan_roll_rate_max"}
-)  # given as <name>_deg_s
-# ControllerConfig fields that come from elsewhere (one place per setting).
+# [controller] keys set elsewhere (one place per setting)
 _RESERVED_CONTROLLER: dict[str, str] = {
     "use_cbf": "use the --no-cbf flag",
     "use_gp": "use the --no-gp flag",
-    "use_roll_cbf": "set safety.roll_cbf",
-    "roll_max": "set safety.roll_max_deg",
-    "roll_min": "set safety.roll_min_deg",
-    "roll_rate_max": "set safety.roll_rate_max_deg_s",
-    "goal_tolerance": "set goal.tolerance_m",
 }
-# Range checks for [controller] numbers (fields not listed only need to be finite).
-_POSITIVE_CONTROLLER = frozenset(
-    {"dt", "slack_weight", "min_speed", "speed_gain", "heading_gain", "roll_rate_pole",
-     "bem_alpha", "bem_eps", "steer_max", "steer_rate_max", "obstacle_poles", "roll_poles",
-     "margin_time", "lookahead_s", "plan_roll_rate_max", "bem_accel_max", "turn_speed_min"}
-)  # fmt: skip
-_NONNEGATIVE_CONTROLLER = frozenset(
-    {"kp", "kd", "gain_schedule_speed", "w_state", "w_input", "paper_gamma", "speed_band",
-     "brake_band", "tie_break_width", "tie_break_fraction"}
-)  # fmt: skip
+
+
+def _controller_file_fields() -> dict[str, tuple[str, schema.FileField]]:
+    """[controller] file key -> (config section, field) over ``control.config.SECTIONS``
+    (plus ``dt``); field names are unique across them (tested)."""
+    out: dict[str, tuple[str, schema.FileField]] = {}
+    for section in SECTIONS:
+        cls = type(getattr(ControllerConfig(), section))
+        for ff in schema.file_fields(cls):
+            out[ff.key] = (section, ff)
+    for ff in schema.file_fields(ControllerConfig):
+        if ff.hint is float:
+            out[ff.key] = ("", ff)
+    return out
+
+
+CONTROLLER_KEYS = _controller_file_fields()
+SAFETY_FIELDS = schema.file_fields(SafetyConfig)
+INITIATION_FIELDS = schema.file_fields(InitiationConfig)
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 
 
@@ -195,40 +204,26 @@ class ObstacleSpec:
     buffer: float = 0.0
 
 
-@dataclass(frozen=True)
-class SafetySpec:
-    """Roll bounds [deg], roll-rate bound [deg/s], and whether the roll barriers are on."""
+SafetySpec = schema.file_view(
+    SafetyConfig,
+    "SafetySpec",
+    doc="[safety]: ``control.config.SafetyConfig`` in file units (roll_max_deg, roll_min_deg, "
+    "roll_rate_max_deg_s, roll_cbf).",
+)
 
-    roll_max_deg: float = 10.0
-    roll_min_deg: float = -10.0
-    roll_rate_max_deg_s: float = 50.0
-    roll_cbf: bool = True
-
-
-@dataclass(frozen=True)
-class InitiationSpec:
-    """How the truck gets onto two wheels (from a four-wheel start).
-
-    ``sharp-turn``: at ``start_s`` [s] steer to ``steer_deg`` [deg] (+ = left, which lifts
-    the left wheels) and hand over to the balance controller once roll exceeds
-    ``handover_roll_deg`` [deg]; fail after ``timeout_s`` [s]. ``ramp``: a wedge ramp
-    ``ramp_distance_m`` ahead of the start, see :func:`ramp`.
-    """
-
-    kind: InitiationKind = "none"
-    start_s: float = 0.0
-    steer_deg: float = 30.0
-    handover_roll_deg: float = -25.0
-    timeout_s: float = 3.0
-    ramp_distance_m: float | None = None  # None: start speed x start_s
-    ramp_length_m: float = 0.8
-    ramp_width_m: float = 0.3
-    ramp_height_m: float = 0.15
-    ramp_lateral_offset_m: float = 0.5
-    # sharp turn: on four wheels, turn to the line's or the goal's heading minus this [deg]
-    # (away from the steer side) in the 2 s before start_s, so that the lift's own turn
-    # brings the truck out facing the target (control.controller.InitiationPlan.pre_turn)
-    pre_turn_deg: float = 130.0
+InitiationSpec = schema.file_view(
+    InitiationConfig,
+    "InitiationSpec",
+    extra=(
+        ("ramp_distance_m", float | None, None),  # None: start speed x start_s
+        ("ramp_length_m", float, 0.8),
+        ("ramp_width_m", float, 0.3),
+        ("ramp_height_m", float, 0.15),
+        ("ramp_lateral_offset_m", float, 0.5),
+    ),
+    doc="[initiation]: ``control.config.InitiationConfig`` in file units, and where the ramp "
+    "of a ramp initiation lies (``ramp``).",
+)
 
 
 @dataclass(frozen=True)
@@ -286,7 +281,7 @@ class ScenarioSpec:
     @property
     def horizon(self) -> int:
         """MPC horizon H (``controller.horizon``, default ControllerConfig's)."""
-        return int(self.controller.get("horizon", ControllerConfig.horizon))
+        return int(self.controller.get("horizon", MpcConfig.horizon))
 
     @property
     def start_speed_mps(self) -> float:
@@ -417,16 +412,7 @@ def _plain(key: str) -> str:
     return re.sub(r"\[(\d+)\]", r".\1", key)
 
 
-def _show(v: Any) -> str:
-    if isinstance(v, bool):
-        return f"{str(v).lower()} (a boolean)"
-    if isinstance(v, str):
-        return f'"{v}" (a string)'
-    if isinstance(v, dict):
-        return "a table"
-    if isinstance(v, list):
-        return "an array"
-    return repr(v)
+_show = schema.show_value
 
 
 def _one_line(s: str) -> str:
@@ -527,32 +513,23 @@ def parse_scenario(
     _controller_kwargs(controller, ctx)  # validates names, types and ranges
 
     sft = _Table(top.raw("safety", {}), "safety", ctx)
-    roll_max = sft.float("roll_max_deg", 10.0, gt=0.0, le=45.0)
-    safety = SafetySpec(
-        roll_max_deg=roll_max,
-        roll_min_deg=sft.float("roll_min_deg", -10.0, ge=-45.0, lt=roll_max),
-        roll_rate_max_deg_s=sft.float("roll_rate_max_deg_s", 50.0, gt=0.0),
-        roll_cbf=sft.bool("roll_cbf", True),
-    )
+    safety = SafetySpec(**_read_fields(sft, SAFETY_FIELDS, ctx))
     sft.done()
+    if not safety.roll_min_deg < safety.roll_max_deg:
+        ctx.fail("safety.roll_min_deg", f"must be < safety.roll_max_deg = {safety.roll_max_deg:g}, got {safety.roll_min_deg:g}")
 
     it = _Table(top.raw("initiation", {}), "initiation", ctx)
     initiation = InitiationSpec(
-        kind=it.str("kind", "none", choices=INITIATION_KINDS),
-        start_s=it.float("start_s", 0.0, ge=0.0, lt=duration),
-        steer_deg=it.float("steer_deg", 30.0, ge=-45.0, le=45.0),
-        handover_roll_deg=it.float("handover_roll_deg", -25.0, gt=-90.0, le=0.0),
-        timeout_s=it.float("timeout_s", 3.0, gt=0.0),
+        **_read_fields(it, INITIATION_FIELDS, ctx),
         ramp_distance_m=it.float("ramp_distance_m", None, ge=0.0),
         ramp_length_m=it.float("ramp_length_m", 0.8, gt=0.0),
         ramp_width_m=it.float("ramp_width_m", 0.3, gt=0.0),
         ramp_height_m=it.float("ramp_height_m", 0.15, gt=0.0),
         ramp_lateral_offset_m=it.float("ramp_lateral_offset_m", 0.5),
-        pre_turn_deg=it.float("pre_turn_deg", 130.0, ge=0.0, le=180.0),
     )
     it.done()
-    if initiation.kind == "sharp-turn" and initiation.steer_deg == 0.0:
-        ctx.fail("initiation.steer_deg", "must not be 0 for a sharp-turn initiation")
+    if initiation.start_s >= duration:
+        ctx.fail("initiation.start_s", f"must be < duration_s = {duration:g}, got {initiation.start_s:g}")
     if initiation.kind != "none" and start.mode != "four-wheel":
         ctx.fail(
             "initiation.kind",
@@ -615,89 +592,68 @@ def parse_scenario(
 # --------------------------------------------------------------------------- controller
 
 
-def _controller_kwargs(controller: dict[str, Any], ctx: _Ctx) -> dict[str, Any]:
-    """Map ``[controller]`` keys onto ControllerConfig keyword arguments (radians)."""
-    hints = typing.get_type_hints(ControllerConfig)
+def _read_fields(table: _Table, fields: tuple[schema.FileField, ...], ctx: _Ctx) -> dict[str, Any]:
+    """The file values of ``fields`` present in ``table``, checked (file units); absent keys
+    keep the view's defaults."""
     out: dict[str, Any] = {}
+    for ff in fields:
+        if ff.key in table.data:
+            out[ff.key] = schema.check_value(ff, table.key(ff.key), table.raw(ff.key), ctx.fail, ctx.check_float)
+        else:
+            table.seen.add(ff.key)
+            if ff.name in table.data and ff.key != ff.name:
+                ctx.fail(table.key(ff.name), f"is in {ff.unit} in a file: give {table.key(ff.key)}")
+    return out
+
+
+def _controller_kwargs(controller: dict[str, Any], ctx: _Ctx) -> dict[str, dict[str, Any]]:
+    """``[controller]`` keys (file units) -> config keyword arguments per section (radians):
+    {"": {dt}, "mpc": {...}, "balance": {...}, ...}. Unknown keys, a radian field given
+    without its unit suffix, and keys set elsewhere are errors that name the key."""
+    out: dict[str, dict[str, Any]] = {}
+    names = {ff.name: (sec, ff) for sec, ff in CONTROLLER_KEYS.values()}
     for key, value in controller.items():
         full = f"controller.{key}"
-        name, scale = key, 1.0
-        if key.endswith("_deg_s") and key[: -len("_deg_s")] in ANGLE_RATE_FIELDS:
-            name, scale = key[: -len("_deg_s")], math.pi / 180.0
-        elif key.endswith("_deg") and key[: -len("_deg")] in ANGLE_FIELDS:
-            name, scale = key[: -len("_deg")], math.pi / 180.0
-        elif key in ANGLE_FIELDS:
-            ctx.fail(full, f"is in radians inside the code: give controller.{key}_deg")
-        elif key in ANGLE_RATE_FIELDS:
-            ctx.fail(full, f"is in radians inside the code: give controller.{key}_deg_s")
         base = key.removesuffix("_deg_s").removesuffix("_deg")
         hint_text = _RESERVED_CONTROLLER.get(key) or _RESERVED_CONTROLLER.get(base)
         if hint_text:
             ctx.fail(full, f"is not set here: {hint_text}")
-        if name not in hints:
+        if key not in CONTROLLER_KEYS:
+            if key in names and names[key][1].key != key:
+                ctx.fail(full, f"is in {names[key][1].unit} in a file: give controller.{names[key][1].key}")
+            if key in {ff.key for ff in SAFETY_FIELDS}:
+                ctx.fail(full, f"is not set here: set safety.{key}")
             ctx.fail_unknown(full)
-        out[name] = _check_controller_value(full, name, value, hints[name], scale, ctx)
+        section, ff = CONTROLLER_KEYS[key]
+        checked = schema.check_value(ff, full, value, ctx.fail, ctx.check_float)
+        out.setdefault(section, {}).update(schema.to_config_kwargs((ff,), {key: checked}))
     return out
 
 
-def _check_controller_value(
-    full: str, name: str, value: Any, hint: Any, scale: float, ctx: _Ctx
-) -> Any:
-    origin = typing.get_origin(hint)
-    positive = name in _POSITIVE_CONTROLLER
-    nonneg = name in _NONNEGATIVE_CONTROLLER
-    bounds = {"gt": 0.0} if positive else ({"ge": 0.0} if nonneg else {})
-    if hint is bool:
-        if not isinstance(value, bool):
-            ctx.fail(full, f"must be true or false, got {_show(value)}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            ctx.fail(full, f"must be an integer, got {_show(value)}")
-        if name == "horizon" and value < 1:
-            ctx.fail(full, f"must be >= 1, got {value}")
-        return value
-    if hint is float:
-        return ctx.check_float(full, value, **bounds) * scale
-    if origin is Literal:
-        options = typing.get_args(hint)
-        if not isinstance(value, str) or value not in options:
-            opts = ", ".join(f'"{o}"' for o in options)
-            ctx.fail(full, f"must be one of {opts}, got {_show(value)}")
-        return value
-    if origin is tuple:
-        args = typing.get_args(hint)
-        if not isinstance(value, list):
-            ctx.fail(full, f"must be an array of {len(args)} numbers, got {_show(value)}")
-        if len(value) != len(args):
-            ctx.fail(full, f"must have {len(args)} elements, got {len(value)}")
-        return tuple(
-            ctx.check_float(f"{full}[{i}]", v, **bounds) * scale for i, v in enumerate(value)
-        )
-    ctx.fail(full, f"has a type ({hint}) that scenario files cannot set")
-
-
 def controller_config(spec: ScenarioSpec, *, use_cbf: bool, use_gp: bool) -> ControllerConfig:
-    """The ControllerConfig for ``spec`` (radians inside).
-
-    ``safety`` gives roll_max, roll_min, roll_rate_max (deg -> rad) and use_roll_cbf;
-    ``use_cbf = False`` (``--no-cbf``) turns off every barrier, obstacle and roll;
-    ``goal.tolerance_m`` gives goal_tolerance; ``[controller]`` keys map by name.
-    """
+    """The ControllerConfig for ``spec`` (radians inside): ``[controller]`` keys by name into
+    their sections, ``[safety]`` and ``[initiation]`` into theirs; ``use_cbf = False``
+    (``--no-cbf``) turns off every barrier, obstacle and roll; ``use_gp`` the residual."""
     ctx = _Ctx(_where(spec))
-    kwargs = _controller_kwargs(spec.controller, ctx)
-    kwargs.update(
-        use_cbf=use_cbf,
-        use_roll_cbf=use_cbf and spec.safety.roll_cbf,
-        use_gp=use_gp,
-        roll_max=math.radians(spec.safety.roll_max_deg),
-        roll_min=math.radians(spec.safety.roll_min_deg),
-        roll_rate_max=math.radians(spec.safety.roll_rate_max_deg_s),
-    )
-    if spec.goal is not None:
-        kwargs["goal_tolerance"] = spec.goal.tolerance_m
+    per_section = _controller_kwargs(spec.controller, ctx)
+    base = ControllerConfig()
+    sections: dict[str, Any] = {}
+    for section in SECTIONS:
+        kw = per_section.get(section, {})
+        if section == "barriers":
+            kw = {**kw, "use_cbf": use_cbf}
+        if section == "learning":
+            kw = {**kw, "use_gp": use_gp}
+        sections[section] = dataclasses.replace(getattr(base, section), **kw)
+    safety_values = {ff.key: getattr(spec.safety, ff.key) for ff in SAFETY_FIELDS}
+    init_values = {ff.key: getattr(spec.initiation, ff.key) for ff in INITIATION_FIELDS}
     try:
-        return ControllerConfig(**kwargs)
+        return ControllerConfig(
+            **per_section.get("", {}),
+            safety=SafetyConfig(**schema.to_config_kwargs(SAFETY_FIELDS, safety_values)),
+            initiation=InitiationConfig(**schema.to_config_kwargs(INITIATION_FIELDS, init_values)),
+            **sections,
+        )
     except ValueError as exc:
         raise ScenarioError(_one_line(f"{ctx.where}: {exc}")) from None
 
@@ -979,40 +935,14 @@ def spec_to_toml(spec: ScenarioSpec) -> str:
 # --------------------------------------------------------------------------- controller inputs
 
 
-def controller_reference(spec: ScenarioSpec) -> Any:
-    """``control.controller.Reference`` for the spec (goal point or line); ``speed`` is
-    ``vehicle.speed_mps`` (for paper-d it equals |v_d|)."""
-    from control.controller import Reference  # lazy: pulls in the QP machinery
-
+def controller_reference(spec: ScenarioSpec) -> Reference:
+    """``control.types.Reference`` for the spec (goal point or line); ``speed`` is
+    ``vehicle.speed_mps`` (for a line it equals |v_d|)."""
     if spec.goal is not None:
-        return Reference(kind="goal", speed=spec.vehicle.speed_mps, goal=(spec.goal.x, spec.goal.y))
+        return Reference(
+            kind="goal", speed=spec.vehicle.speed_mps, goal=(spec.goal.x, spec.goal.y),
+            tolerance=spec.goal.tolerance_m,
+        )  # fmt: skip
     r = spec.reference
     assert r is not None
-    return Reference(
-        kind=r.kind,
-        speed=spec.vehicle.speed_mps,
-        origin=(r.x0, r.y0),
-        velocity=(r.vx, r.vy),
-    )
-
-
-def initiation_plan(spec: ScenarioSpec) -> Any:
-    """``control.controller.InitiationPlan`` for the spec (degrees -> radians)."""
-    from control.controller import InitiationPlan
-
-    ini = spec.initiation
-    straight_until = 0.0
-    rp = ramp(spec)
-    if rp is not None:
-        # until the rear axle is past the ramp's far end (+ 1 m), at the start speed (or
-        # half the cruise speed when the truck starts from rest)
-        to_end = math.hypot(rp.x - spec.start.x, rp.y - spec.start.y) + rp.length + 1.0
-        straight_until = to_end / max(spec.start_speed_mps, 0.5 * spec.vehicle.speed_mps)
-    return InitiationPlan(
-        kind=ini.kind,
-        start_s=ini.start_s,
-        steer=math.radians(ini.steer_deg),
-        handover_roll=math.radians(ini.handover_roll_deg),
-        straight_until_s=straight_until,
-        pre_turn=math.radians(ini.pre_turn_deg),
-    )
+    return Reference(kind=r.kind, speed=spec.vehicle.speed_mps, origin=(r.x0, r.y0), velocity=(r.vx, r.vy))

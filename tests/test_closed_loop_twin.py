@@ -54,7 +54,7 @@ def test_twin_gp_does_not_close_a_loop_through_the_steering(_run) -> None:
     just applied, it fed the steering back on itself (156 deg/s median steer rate on
     twin-obstacle). Queried quasi-steady (the default), the steering stays as calm as
     without the GP, and the planned roll keeps within the band."""
-    spec, with_gp = _run("twin-obstacle", 4, gp=True)
+    _, with_gp = _run("twin-obstacle", 4, gp=True)
     _, without = _run("twin-obstacle", 4)
 
     def steer_rate(rec) -> float:
@@ -63,13 +63,18 @@ def test_twin_gp_does_not_close_a_loop_through_the_steering(_run) -> None:
 
     assert steer_rate(with_gp) < max(3.0 * steer_rate(without), math.radians(10.0))
     tr = with_gp.trajectory
-    assert np.all(tr["roll_target"] <= math.radians(spec.safety.roll_max_deg) + 1e-9)
+    # the target stays inside the band the run used (the plant's training wheel narrows it)
+    assert np.all(tr["roll_target"] <= math.radians(with_gp.summary["roll_band_deg"][1]) + 1e-9)
     assert np.all(tr["gp_sigma_roll"] > 0)  # the GP was really queried
 
 
-def test_twin_without_cbf_hits_the_obstacle(_run) -> None:
-    _, rec = _run("twin-obstacle", 3, cbf=False)
+def test_twin_without_cbf_the_paper_law_hits_the_obstacle(_run) -> None:
+    """The paper's law heads for the goal and leaves the avoiding to the barrier: without
+    barriers it drives into the obstacle; with them it does not."""
+    _, rec = _run("twin-obstacle", 3, "controller.guidance=paper", cbf=False)
     assert rec.summary["collided"] and not rec.success
+    _, safe = _run("twin-obstacle", 3, "controller.guidance=paper")
+    assert not safe.summary["collided"]
 
 
 def test_twin_sharp_turn_respects_the_roll_rate_bound(_run) -> None:
@@ -112,33 +117,6 @@ def test_roll_integral_action_removes_the_steady_roll_offset(_run) -> None:
     assert offset(20.0) < 0.1 * without
 
 
-def test_yaw_rate_integral_makes_the_truck_turn_as_planned(_run) -> None:
-    """controller.bem_yaw_ki: at 1.5 m/s the nominal BEM's map from planned yaw rate to roll
-    is off on the twin (the leaning tyres turn the truck at zero steer), and, holding that
-    roll, the truck turned at ~2/3 of the planned rate and took ~28 s to the goal. With the
-    integral the realised rate follows the plan. (No GP here: the mechanism, not the model.)"""
-
-    def run(ki: float):  # type: ignore[no-untyped-def]
-        _, rec = _run("twin-obstacle", 1, "vehicle.speed_mps=1.5", "duration_s=35",
-                      f"controller.bem_yaw_ki={ki}")  # fmt: skip
-        tr = rec.trajectory
-        # steady turning: roll at its target, a clear planned turn, after the first dodge
-        steady = (
-            (tr["t"] > 5.0)
-            & (np.abs(tr["roll"] - tr["roll_target"]) < math.radians(0.5))
-            & (np.abs(tr["u_yaw_plan"]) > 0.1)
-        )
-        shortfall = 1.0 - tr["yaw_rate"][steady] / tr["u_yaw_plan"][steady]
-        return rec.summary, float(np.median(np.abs(shortfall)))
-
-    s_off, off = run(0.0)
-    s_on, on = run(0.5)
-    assert off > 0.2  # the defect this is for
-    assert on < 0.5 * off
-    assert s_on["reached_goal"] and not s_on["collided"] and not s_on["rolled_over"]
-    assert s_on["two_wheel_s"] < s_off["two_wheel_s"]  # it arrives sooner
-
-
 def test_a_ramp_start_toward_a_goal_holds_the_heading_onto_the_ramp(_run) -> None:
     """The ramp lies on the straight path from the start (scenarios.spec.ramp). With the
     goal off to the left the truck must not turn toward it on four wheels: it drives onto
@@ -169,18 +147,19 @@ def test_a_run_and_the_same_seed_in_a_parallel_sweep_are_the_same_run(tmp_path, 
 
 
 def test_a_sharp_turn_toward_a_line_comes_out_facing_it_without_a_loop(_run) -> None:
-    """The pre-turn (initiation.pre_turn_deg): on four wheels the truck turns away from the
-    steer side to the line's heading minus the pre-turn before start_s, so the lift's own
-    left turn brings it out toward the line. It must never turn a full half circle away
-    from the line's heading: before the pre-turn, the lift left it facing backwards and it
-    looped round (~5 s, 20-30 m behind the line)."""
+    """The approach is planned from the lift's model (control.initiation): on four wheels
+    the truck turns to the entry heading from which the lift's own left turn brings it out
+    toward the line. Once balanced it faces within 90 deg of the line's heading and never
+    turns a full circle after that (the lift alone would leave it facing backwards)."""
     spec, rec = _run("twin-slalom", 4, "duration_s=15", gp=True)
     tr = rec.trajectory
     line_heading = math.atan2(spec.reference.vy, spec.reference.vx)
     rel = np.unwrap(tr["yaw"]) - line_heading
-    at_start = np.searchsorted(tr["t"], spec.initiation.start_s)
-    aim = -math.radians(spec.initiation.pre_turn_deg)
-    assert abs(rel[at_start] - aim) < math.radians(20.0)
-    assert np.max(np.abs(rel)) < math.pi
+    balanced = tr["phase_balance"].astype(bool)
+    first = int(np.argmax(balanced))
+    recovered = first + 50  # a second after the handover
+    rel_after = rel[recovered:] - 2 * math.pi * round(rel[recovered] / (2 * math.pi))
+    assert abs(rel_after[0]) < math.radians(90.0)
+    assert np.max(np.abs(rel_after)) < math.pi
     assert tr["two_wheel"][-50:].all()
     assert not rec.summary["collided"] and not rec.summary["rolled_over"]

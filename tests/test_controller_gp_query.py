@@ -1,18 +1,17 @@
 """How the controller queries a learned residual: the steer rate it asks at and whether
-the planar mean enters the plan (``ControllerConfig.gp_steer_rate``, ``gp_planar``)."""
+the planar mean enters the plan (``LearningConfig.gp_steer_rate``, ``gp_planar``)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 
 from control.config import ControllerConfig
-from control.controller import Reference, SkiStuntController
+from control.controller import SkiStuntController
 from control.params import TruckParams
 from control.residual import ResidualPrediction, ResidualQuery
-from twin.interface import TruckState
+from control.types import Reference, TruckState
 
 
 class RecordingResidual:
@@ -52,7 +51,7 @@ REF = Reference(kind="goal", speed=2.5, goal=(40.0, 5.0))
 
 def test_default_query_is_quasi_steady_steer_rate_zero() -> None:
     res = RecordingResidual((0.0, 0.0, 0.3))
-    ctl = _controller(ControllerConfig(gp_input_iterations=2), res)
+    ctl = _controller(ControllerConfig().with_fields("learning", gp_input_iterations=2), res)
     for k, steer in enumerate((0.0, 0.05, -0.04)):  # the applied steer jumps every cycle
         ctl.step(_state(0.02 * k, steer), REF)
     assert res.queries
@@ -61,7 +60,7 @@ def test_default_query_is_quasi_steady_steer_rate_zero() -> None:
 
 def test_measured_query_uses_the_applied_steer_change() -> None:
     res = RecordingResidual((0.0, 0.0, 0.3))
-    ctl = _controller(ControllerConfig(gp_steer_rate="measured"), res)
+    ctl = _controller(ControllerConfig().with_fields("learning", gp_steer_rate="measured"), res)
     ctl.step(_state(0.0, 0.0), REF)
     res.queries.clear()
     ctl.step(_state(0.02, 0.05), REF)
@@ -76,42 +75,8 @@ def test_planar_mean_moves_the_plan_only_when_enabled() -> None:
         ctl = _controller(cfg, RecordingResidual(mean))
         return ctl.step(_state(0.0, 0.0), REF)[1].u_plan[1]
 
-    base = ControllerConfig()
+    base = ControllerConfig().with_fields("guidance", guidance="paper")
     none = plan(base, (0.0, 0.0, 0.0))
-    assert plan(replace(base, gp_planar=False), sideways) == none
+    assert plan(base.with_fields("learning", gp_planar=False), sideways) == none
     # pushed left, the plan turns right (less yaw rate) to hold its course to the goal
     assert plan(base, sideways) < none - 1e-3
-
-
-def test_committed_obstacle_disc_contains_the_real_one_and_lies_right() -> None:
-    """An obstacle to be passed on its left is seen by the barrier as a larger disc moved
-    right of the heading line: outside it is outside the real obstacle (safety kept), and
-    its centre is right of the line, so the barrier's push is to the left."""
-    from twin.interface import Obstacle
-
-    ctl = _controller(ControllerConfig(), RecordingResidual((0.0, 0.0, 0.0)))
-    rng = np.random.default_rng(3)
-    kept = moved_on = 0
-    for _ in range(400):
-        yaw = rng.uniform(-math.pi, math.pi)
-        state = replace(_state(0.0, 0.0), yaw=yaw)
-        ob = Obstacle(x=rng.uniform(3, 9), y=rng.uniform(-3, 3), radius=1.2, buffer=0.5)
-        rho = 1.7
-        # the centre's offset from the heading line (left > 0), as the pass rule reports it
-        lateral = -math.sin(yaw) * (ob.x - state.x) + math.cos(yaw) * (ob.y - state.y)
-        cx, cy, r = ctl._committed_obstacle(state, ob, rho, lateral)
-        if (cx, cy, r) == (ob.x, ob.y, rho):  # the limit left turn would enter the big disc
-            kept += 1
-            continue
-        moved_on += 1
-        assert math.hypot(cx - ob.x, cy - ob.y) + rho <= r + 1e-9  # contains the real disc
-        moved = -math.sin(yaw) * (cx - state.x) + math.cos(yaw) * (cy - state.y)
-        assert moved <= min(lateral, -ctl.cfg.pass_side_clearance) + 1e-9
-        # and the left pass stays open: the limit left turn keeps out of it
-        r_left = 2.5**2 / (9.81 * math.tan(-ctl.cfg.roll_min))
-        lx = state.x - r_left * math.sin(yaw)
-        ly = state.y + r_left * math.cos(yaw)
-        assert math.hypot(cx - lx, cy - ly) >= r_left + r
-    assert kept > 10 and moved_on > 10  # both cases drawn
-    # no commitment: the disc itself
-    assert ctl._committed_obstacle(_state(0, 0), Obstacle(5, 1, 1.0, 0.5), 1.5, None) == (5, 1, 1.5)

@@ -79,7 +79,7 @@ def test_builtin_scenario_loads_and_maps(name: str) -> None:
     assert (spec.goal is None) != (spec.reference is None)
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
     assert isinstance(cfg, ControllerConfig)
-    assert cfg.roll_max == pytest.approx(math.radians(spec.safety.roll_max_deg))
+    assert cfg.safety.roll_max == pytest.approx(math.radians(spec.safety.roll_max_deg))
     pose = start_pose(spec)
     assert pose.yaw == pytest.approx(math.radians(spec.start.yaw_deg))
     assert len(obstacles(spec)) == len(spec.obstacles)
@@ -232,12 +232,12 @@ def test_overrides_top_level_and_sections(tmp_path: Path) -> None:
     assert spec.plant == "twin" and spec.obstacles[0].radius == 1.5
     assert spec.safety.roll_cbf is False
     cfg = controller_config(spec, use_cbf=True, use_gp=False)
-    assert cfg.cbf_gains == "paper" and cfg.horizon == 10 and cfg.use_gp is False
-    assert cfg.steer_max == pytest.approx(math.radians(25))
-    assert cfg.w_input == (1.0, 2.0)
-    assert cfg.use_roll_cbf is False and cfg.use_cbf is True
+    assert cfg.barriers.cbf_gains == "paper" and cfg.horizon == 10 and cfg.learning.use_gp is False
+    assert cfg.steering.steer_max == pytest.approx(math.radians(25))
+    assert cfg.mpc.w_input == (1.0, 2.0)
+    assert cfg.safety.roll_cbf is False and cfg.barriers.use_cbf is True
     off = controller_config(load_scenario(path), use_cbf=False, use_gp=True)
-    assert off.use_cbf is False and off.use_roll_cbf is False
+    assert off.barriers.use_cbf is False
     # The same key with the other index syntax.
     assert load_scenario(path, ["obstacles.0.buffer=0.25"]).obstacles[0].buffer == 0.25
 
@@ -291,40 +291,68 @@ def test_ramp_and_four_wheel_start(tmp_path: Path) -> None:
     assert start_pose(spec).mode == "four-wheel"
 
 
-def test_every_radian_controller_field_has_a_degree_key() -> None:
-    """A ControllerConfig field commented [rad] or [rad/s] must be listed in ANGLE_FIELDS /
-    ANGLE_RATE_FIELDS, or scenario files would pass radians where users write degrees."""
-    import inspect
-    import re
+def test_every_radian_config_field_has_a_degree_key() -> None:
+    """The file schema comes from the config's metadata: every field in rad (rad/s) is
+    written <name>_deg (<name>_deg_s) in a file and scaled, and the radian name itself is
+    refused with a one-line hint."""
+    import dataclasses
 
     from control import config
-    from scenarios.spec import _RESERVED_CONTROLLER, ANGLE_FIELDS, ANGLE_RATE_FIELDS
+    from scenarios.spec import CONTROLLER_KEYS
 
-    src = inspect.getsource(config.ControllerConfig)
-    rad = set(re.findall(r"^\s+(\w+):[^#\n]*#\s*\[rad\]", src, re.M))
-    rad_s = set(re.findall(r"^\s+(\w+):[^#\n]*#\s*\[rad/s\]", src, re.M))
-    assert "steer_max" in rad and "steer_rate_max" in rad_s
-    assert rad - set(_RESERVED_CONTROLLER) <= ANGLE_FIELDS
-    assert rad_s - set(_RESERVED_CONTROLLER) <= ANGLE_RATE_FIELDS
+    for section in config.SECTIONS:
+        for f in dataclasses.fields(type(getattr(config.ControllerConfig(), section))):
+            unit = f.metadata["unit"]
+            key = f.name + {"rad": "_deg", "rad/s": "_deg_s"}.get(unit, "")
+            assert key in CONTROLLER_KEYS, (section, f.name)
+            assert CONTROLLER_KEYS[key][0] == section
+
+
+def test_radian_name_without_its_unit_is_refused(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, GOOD, ["controller.steer_max=0.4"])
+    assert "controller.steer_max_deg" in msg
+
+
+def test_controller_field_names_are_unique_across_sections() -> None:
+    import dataclasses
+
+    from control import config
+
+    names = [
+        f.name
+        for s in config.SECTIONS
+        for f in dataclasses.fields(type(getattr(config.ControllerConfig(), s)))
+    ]
+    assert len(names) == len(set(names))
+
+
+def test_every_config_field_has_a_unit_and_a_doc() -> None:
+    import dataclasses
+
+    from control import config
+
+    sections = [*config.SECTIONS, "safety", "initiation"]
+    for s in sections:
+        for f in dataclasses.fields(type(getattr(config.ControllerConfig(), s))):
+            assert "unit" in f.metadata and f.metadata["doc"], (s, f.name)
 
 
 def test_rate_field_in_degrees(tmp_path: Path) -> None:
     spec = load_scenario(str(write(tmp_path, GOOD)), ["controller.plan_roll_rate_max_deg_s=20"])
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
-    assert cfg.plan_roll_rate_max == pytest.approx(math.radians(20))
+    assert cfg.turns.plan_roll_rate_max == pytest.approx(math.radians(20))
 
 
-def test_controller_reference_and_initiation_plan() -> None:
-    pytest.importorskip("control.controller")
-    from scenarios.spec import controller_reference, initiation_plan
+def test_controller_reference_and_initiation_config() -> None:
+    from scenarios.spec import controller_reference
 
     d = load_scenario("paper-d")
     ref = controller_reference(d)
     assert ref.kind == "line" and ref.velocity == (1.6, 1.6)
     assert ref.point(10.0) == pytest.approx([16.0, 16.0])
-    plan = initiation_plan(d)
-    assert plan.kind == "sharp-turn" and plan.start_s == 5.0
-    assert plan.steer == pytest.approx(math.radians(30.0))
+    ini = controller_config(d, use_cbf=True, use_gp=True).initiation
+    assert ini.kind == "sharp-turn" and ini.start_s == 5.0
+    assert ini.steer == pytest.approx(math.radians(30.0))
     a = controller_reference(load_scenario("paper-a"))
     assert a.kind == "goal" and a.goal == (10.0, 10.0) and a.speed == 2.5
 

@@ -18,6 +18,7 @@ from control.params import TruckParams
 from twin import names
 from twin.interface import Command, Obstacle, PlantDivergedError, Ramp, StartPose
 from twin.mujoco_twin import TruckTwin, TwinConfig
+from twin.params import measure_truck_params
 from twin.roll_law import SimpleRollLaw
 from twin.scene import DEFAULT_MODEL_PATH
 
@@ -60,7 +61,7 @@ def test_mass_com_and_inertia_of_the_model() -> None:
 
 def test_from_model_agrees_with_the_mjcf_within_one_percent() -> None:
     model = mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))
-    p = TruckParams.from_model(model)
+    p = measure_truck_params(model)
     mass, com, inertia = _body_sums(model)
     d = mujoco.MjData(model)
     mujoco.mj_kinematics(model, d)
@@ -276,7 +277,7 @@ def test_roll_dynamics_against_the_nominal_model() -> None:
     # the twin's inertia is ~2.0 vs the nominal 1.35: every term is scaled by ~0.675
     expected = (
         TruckParams.paper_table1().roll_inertia
-        / TruckParams.from_model(mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))).roll_inertia
+        / measure_truck_params(mujoco.MjModel.from_xml_path(str(DEFAULT_MODEL_PATH))).roll_inertia
     )
     assert r["scale_gravity"] == pytest.approx(expected, rel=0.05)
     assert r["scale_steer_torque"] == pytest.approx(expected, rel=0.05)

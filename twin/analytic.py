@@ -35,6 +35,7 @@ import numpy as np
 
 from control.nominal import yaw_rate_from_steer
 from control.params import TruckParams
+from control.types import RollBand
 from twin.interface import (
     Command,
     Obstacle,
@@ -62,7 +63,7 @@ class AnalyticPlantConfig:
     accel_max: float = 4.0  # [m/s^2]
     steer_max: float = math.radians(35.0)  # mechanical steering stop [rad]
     steer_rate_max: float = math.inf  # servo slew limit [rad/s]; inf = ideal (the paper)
-    training_wheel: bool = True
+    training_wheel: bool = False  # the paper's plant has none (its roll peaks at 15 deg)
     training_wheel_roll: float = math.radians(5.0)
     rollover_roll: float = math.radians(30.0)  # without training wheel: lost beyond this
     lift_threshold: float = math.radians(1.0)  # roll above -phi_G + this counts as lifted
@@ -178,6 +179,13 @@ class AnalyticPlant:
 
     def true_accelerations(self) -> TrueAccelerations:
         return TrueAccelerations(float(self._acc[0]), float(self._acc[1]), float(self._acc[2]))
+
+    def roll_limits(self) -> RollBand:
+        """[rad] The roll this plant physically allows: from four wheels down (-phi_G) to the
+        training wheel's stop, or without one to the angle past which the run is lost."""
+        cfg = self.config
+        top = cfg.training_wheel_roll if cfg.training_wheel else cfg.rollover_roll
+        return RollBand(-cfg.params.phi_g, top)
 
     def flags(self) -> PlantFlags:
         return self._flags

@@ -17,72 +17,30 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
-import numpy as np
+from control.types import Command, Obstacle, Ramp, RollBand, TruckState
+
+# the value types live in control.types (DESIGN 3); re-exported for the plants' users
+__all__ = [
+    "Command",
+    "Obstacle",
+    "Plant",
+    "PlantConfigError",
+    "PlantDivergedError",
+    "PlantEvent",
+    "PlantFlags",
+    "Ramp",
+    "RollBand",
+    "StartMode",
+    "StartPose",
+    "TruckState",
+    "TrueAccelerations",
+]
 
 StartMode = Literal["two-wheel", "four-wheel"]
 
 
-@dataclass(frozen=True)
-class TruckState:
-    """Observed state of the truck at time ``t`` [s] (paper coordinates, SI, radians)."""
-
-    t: float
-    x: float
-    y: float
-    yaw: float
-    roll: float
-    roll_rate: float
-    speed: float
-    steer: float
-    yaw_rate: float
-    x_dot: float
-    y_dot: float
-
-    def as_array(self) -> np.ndarray:
-        """[t, x, y, yaw, roll, roll_rate, speed, steer, yaw_rate, x_dot, y_dot], shape (11,)."""
-        return np.array(
-            [
-                self.t,
-                self.x,
-                self.y,
-                self.yaw,
-                self.roll,
-                self.roll_rate,
-                self.speed,
-                self.steer,
-                self.yaw_rate,
-                self.x_dot,
-                self.y_dot,
-            ]
-        )
-
-    @staticmethod
-    def field_names() -> tuple[str, ...]:
-        return (
-            "t",
-            "x",
-            "y",
-            "yaw",
-            "roll",
-            "roll_rate",
-            "speed",
-            "steer",
-            "yaw_rate",
-            "x_dot",
-            "y_dot",
-        )
 
 
-@dataclass(frozen=True)
-class Command:
-    """What the controller asks of the plant for one control period.
-
-    ``speed`` [m/s] is the set-point of the drive's speed loop; ``steer`` [rad] the
-    set-point of the steering servo (the plant applies its own rate limit, if any).
-    """
-
-    speed: float
-    steer: float
 
 
 @dataclass(frozen=True)
@@ -99,32 +57,8 @@ class StartPose:
     steer: float = 0.0
 
 
-@dataclass(frozen=True)
-class Obstacle:
-    """Circular obstacle (a cylinder in the twin). ``buffer`` is the paper's R_eps [m]."""
-
-    x: float
-    y: float
-    radius: float
-    buffer: float = 0.0
 
 
-@dataclass(frozen=True)
-class Ramp:
-    """A wedge ramp under one side of the truck (twin only).
-
-    ``x, y`` is the foot of the ramp [m], ``yaw`` its direction of travel [rad], ``length``
-    along it [m], ``width`` across [m], ``height`` at its end [m]; ``lateral_offset`` moves
-    it sideways from the path of C2 [m] (positive = left).
-    """
-
-    x: float
-    y: float
-    yaw: float
-    length: float
-    width: float
-    height: float
-    lateral_offset: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -183,6 +117,12 @@ class Plant(Protocol):
     def flags(self) -> PlantFlags: ...
 
     def drain_events(self) -> list[PlantEvent]: ...
+
+    def roll_limits(self) -> RollBand:
+        """[rad] The roll the plant physically allows, in the roll the controller observes:
+        from four wheels down to the training wheel's stop (or the rollover angle without
+        one). The controller plans and filters within the scenario's band intersected with it."""
+        ...
 
     def true_state(self) -> TruckState:
         """Noise-free, delay-free state (for residual learning and metrics, never control)."""

@@ -42,11 +42,12 @@ from twin.interface import (
     PlantEvent,
     PlantFlags,
     Ramp,
+    RollBand,
     StartPose,
     TruckState,
     TrueAccelerations,
 )
-from twin.params import measure_truck_params
+from twin.params import measure_truck_params, training_wheel_stop_tilt
 from twin.poses import BodyPoses, body_names, body_poses, truck_body_ids
 from twin.scene import build_scene_spec, compile_spec
 
@@ -240,6 +241,7 @@ class TruckTwin:
         self.nominal = rnd.NominalSnapshot.take(self.model)
         self.params = params or measure_truck_params(self.model)
         self.phi_g = self.params.phi_g
+        self._stop_tilt = training_wheel_stop_tilt(self.model)
         self.wheel_radius = float(self.model.geom_size[self.model.geom(names.tyre("rr")).id, 0])
         rear_l = self.model.body(names.wheel_body("rl")).pos
         rear_r = self.model.body(names.wheel_body("rr")).pos
@@ -602,6 +604,14 @@ class TruckTwin:
     def random_sample(self) -> rnd.RandomSample:
         """What the last reset drew (identity without randomisation)."""
         return self._sample
+
+    def roll_limits(self) -> RollBand:
+        """[rad] The roll the twin physically allows, in the observed roll (tilt - phi_G -
+        the calibration error): four wheels down at tilt 0, the training wheel's stop at the
+        tilt where its sphere touches the ground (``twin.params.training_wheel_stop_tilt``,
+        from the compiled model; the randomised CoM does not move it in this coordinate)."""
+        offset = self.phi_g + self.config.phi_g_error
+        return RollBand(-offset, self._stop_tilt - offset)
 
     def footprint_radius(self) -> float:
         """[m] How far the truck's collision geoms reach beyond C2 in the ground plane, in

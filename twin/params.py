@@ -75,3 +75,29 @@ def measure_truck_params(model: mujoco.MjModel) -> TruckParams:
         z_g=z_g,
         gravity=float(np.linalg.norm(model.opt.gravity)),
     )
+
+
+def training_wheel_stop_tilt(model: mujoco.MjModel) -> float:
+    """[rad] Tilt from the four-wheel pose (a rotation about the contact line C1C2 onto the
+    right wheels) at which the training wheel's sphere touches the ground, at ``qpos0``:
+    bisection on the height of the rotated sphere's lowest point (Rodrigues' rotation)."""
+    data, _, _, _ = _frames(model)
+    c2 = data.site(names.C2).xpos.copy()
+    c1 = data.site(names.C1).xpos.copy()
+    gid = model.geom(names.TRAINING_WHEEL).id
+    centre = data.geom_xpos[gid].copy() - c2
+    radius = float(model.geom_size[gid, 0])
+    axis = (c1 - c2) / np.linalg.norm(c1 - c2)
+
+    def clearance(th: float) -> float:
+        c, s = np.cos(th), np.sin(th)
+        p = centre * c + np.cross(axis, centre) * s + axis * float(axis @ centre) * (1.0 - c)
+        return float(p[2]) - radius
+
+    lo, hi = 0.0, np.pi / 2
+    if clearance(hi) > 0:
+        return float(hi)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if clearance(mid) > 0 else (lo, mid)
+    return float(0.5 * (lo + hi))

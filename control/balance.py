@@ -1,0 +1,196 @@
+"""Balance, the third layer: the BEM target from the certified plan (Algorithm 1 line 6) and
+the roll law that tracks it (line 7); before the handover, the sharp turn's or the plan's own
+yaw rate instead.
+
+BEM (``control.bem``): the roll roll_e at which the roll acceleration vanishes for the
+planned yaw rate, with the GP's term (one query and its tangent at the closed-form seed).
+Two integral terms the paper does not have (``BalanceConfig``):
+
+* roll integral: ki int (roll - roll_e) dt enters the law beside the GP term, integrated only
+  within ``roll_ki_band`` of the target and decaying (``roll_ki_leak_s``) away from it: the
+  nominal model's drift error leaves a steady roll offset, and a held integral could park the
+  roll outside the band for good;
+* yaw-rate integral on the BEM target: d delta / dt = ki (v / g) (r - u_yaw,plan) within
+  ``bem_yaw_limit``, only near the target and never past the band's edge: where the BEM's map
+  from planned yaw rate to roll is wrong, the truck otherwise holds the target and turns at
+  another rate.
+
+The target is clipped to the roll band: the GP's term can push the equilibrium past it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from control.bem import bem_gradient, bem_newton
+from control.config import ControllerConfig
+from control.nominal import balance_roll_closed_form
+from control.params import TruckParams
+from control.residual import ResidualModel, ResidualQuery, ZeroResidual
+from control.roll_law import RollLawGains, roll_law_yaw_rate, scheduled_gains
+from control.types import RollBand, TruckState
+
+Phase = str
+
+
+@dataclass(frozen=True)
+class BalanceState:
+    """The integrals [rad s] and [rad], the BEM's offset from its closed form last cycle
+    [rad] (the MPC predicts the roll loop with it) and last cycle's target [rad]."""
+
+    roll_err_int: float = 0.0
+    bem_yaw_corr: float = 0.0
+    bem_offset: float = 0.0
+    roll_e_prev: float = 0.0
+
+
+@dataclass(frozen=True)
+class BalanceOutput:
+    """The yaw rate to apply before the roll filter [rad/s], the BEM target and its rate
+    [rad, rad/s], Newton's iterations, and the GP roll mean the law used [rad/s^2]."""
+
+    u_yaw: float
+    roll_target: float
+    roll_target_rate: float
+    bem_iterations: int
+    roll_mu: float
+
+
+class Balance:
+    """Build once per scenario."""
+
+    def __init__(self, params: TruckParams, cfg: ControllerConfig, residual: ResidualModel) -> None:
+        self.p = params
+        self.cfg = cfg
+        self.residual = residual
+
+    def step(
+        self,
+        st: BalanceState,
+        obs: TruckState,
+        phase: Phase,
+        plan: np.ndarray,
+        u_yaw_last_plan: float | None,
+        band: RollBand,
+        planned_steer: float,
+        roll_mu: float,
+        steer_of: Callable[[float], float],
+    ) -> tuple[BalanceOutput, BalanceState]:
+        """``plan`` (H, 2): the certified plan; ``planned_steer`` [rad]: the steer of its first
+        yaw rate (where the GP is asked for the BEM); ``roll_mu``: the GP roll mean at the state;
+        ``steer_of``: yaw rate -> steer command (for the GP term's fixed point)."""
+        cfg, p = self.cfg, self.p
+        bc = cfg.balance
+        speed = max(obs.speed, cfg.steering.min_speed)
+        u_plan = float(plan[0, 1])
+        roll_e, iterations = self._bem(obs, u_plan, planned_steer)
+        if phase == "balance":
+            if bc.bem_yaw_ki > 0:
+                st = self._yaw_integral(st, obs, roll_e, u_yaw_last_plan, band, speed)
+                roll_e += st.bem_yaw_corr
+            roll_e = band.clip(roll_e)
+        offset = roll_e - math.atan(-speed * u_plan / p.gravity)
+        bem_plan = [math.atan(-speed * u[1] / p.gravity) + offset for u in plan]
+        # BEM rate feed-forward from the plan (off by default: the MPC predicts the roll loop
+        # without it, and the plan's kinks where u_yaw meets its band give second differences
+        # of ~20 rad/s^2)
+        roll_e_dot = roll_e_dd = 0.0
+        if bc.bem_feedforward and len(bem_plan) >= 2:
+            roll_e_dot = (bem_plan[1] - bem_plan[0]) / cfg.dt
+            if len(bem_plan) >= 3:
+                roll_e_dd = (bem_plan[2] - 2 * bem_plan[1] + bem_plan[0]) / cfg.dt**2
+            rmax = cfg.safety.roll_rate_max
+            roll_e_dot = min(max(roll_e_dot, -rmax), rmax)
+            roll_e_dd = min(max(roll_e_dd, -bc.bem_accel_max), bc.bem_accel_max)
+
+        gains = scheduled_gains(bc.kp, bc.kd, obs.speed, bc.gain_schedule_speed)
+        mu = roll_mu if cfg.learning.gp_in_roll_law else 0.0
+        if phase == "balance":
+            st = self._roll_integral(st, obs.roll - roll_e)
+            u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
+            # The residual depends on the steering this very law chooses, so the GP term taken
+            # at the last steer feeds the steer back one cycle late: optionally evaluate it at
+            # the steer the law asks for, a fixed point u = law(mu(steer(u))).
+            if cfg.learning.gp_in_roll_law and not isinstance(self.residual, ZeroResidual):
+                for _ in range(cfg.learning.gp_input_iterations):
+                    stv = steer_of(u)
+                    rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
+                    q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
+                    mu = float(self.residual.predict(q, variance=False, roll_gradient=False).mean[0, 2])
+                    u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
+        elif phase == "initiate":
+            u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
+        else:
+            u = u_plan
+        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu)
+        st = replace(st, bem_offset=offset, roll_e_prev=bem_plan[0] if phase == "balance" else 0.0)
+        return out, st
+
+    # ------------------------------------------------------------------ pieces
+    def _law(self, obs: TruckState, roll_e: float, roll_e_dot: float, roll_e_dd: float,
+             gains: RollLawGains, mu: float, st: BalanceState) -> float:  # fmt: skip
+        """Eq 21 with the roll integral as a disturbance estimate beside the GP term."""
+        return roll_law_yaw_rate(
+            self.p, obs.roll, obs.roll_rate, obs.speed, roll_e, roll_e_dot, roll_e_dd, gains,
+            mu + self.cfg.balance.roll_ki * st.roll_err_int, self.cfg.steering.min_speed,
+        )  # fmt: skip
+
+    def _roll_integral(self, st: BalanceState, err: float) -> BalanceState:
+        bc = self.cfg.balance
+        if bc.roll_ki <= 0:
+            return st
+        if abs(err) < bc.roll_ki_band:
+            lim = bc.roll_ki_limit / bc.roll_ki
+            return replace(st, roll_err_int=min(max(st.roll_err_int + err * self.cfg.dt, -lim), lim))
+        return replace(st, roll_err_int=st.roll_err_int * math.exp(-self.cfg.dt / bc.roll_ki_leak_s))
+
+    def _yaw_integral(self, st: BalanceState, obs: TruckState, roll_e: float, u_yaw_last: float | None,
+                      band: RollBand, speed: float) -> BalanceState:  # fmt: skip
+        """d(delta)/dt = ki (v / g) (yaw_rate - u_yaw of last cycle's target), integrated while
+        the roll is within ``roll_ki_band`` of that target, within +-``bem_yaw_limit``, and
+        not growing past the band's edge (a target clipped there cannot lean further)."""
+        bc = self.cfg.balance
+        if u_yaw_last is None or abs(obs.roll - st.roll_e_prev) >= bc.roll_ki_band:
+            return st
+        step = bc.bem_yaw_ki * speed / self.p.gravity * (obs.yaw_rate - u_yaw_last) * self.cfg.dt
+        target = roll_e + st.bem_yaw_corr + step
+        inward = step * (target - 0.5 * (band.lo + band.hi)) < 0
+        if band.lo <= target <= band.hi or inward:
+            lim = bc.bem_yaw_limit
+            return replace(st, bem_yaw_corr=min(max(st.bem_yaw_corr + step, -lim), lim))
+        return st
+
+    def _bem(self, obs: TruckState, u_yaw: float, steer: float) -> tuple[float, int]:
+        """The BEM roll [rad] for the planned yaw rate, and the iterations it took."""
+        bc = self.cfg.balance
+        speed = max(obs.speed, self.cfg.steering.min_speed)
+        res = None if isinstance(self.residual, ZeroResidual) else self._roll_residual(obs, steer, balance_roll_closed_form(self.p, speed, u_yaw))
+        if bc.bem_method == "gradient":
+            kw = {"alpha": bc.bem_alpha, "eps": bc.bem_eps}
+            r = bem_gradient(self.p, speed, u_yaw, res, **kw) if res else bem_gradient(self.p, speed, u_yaw, **kw)
+        else:
+            r = bem_newton(self.p, speed, u_yaw, res) if res else bem_newton(self.p, speed, u_yaw)
+        return r.roll_e, r.iterations
+
+    def _roll_residual(self, obs: TruckState, steer: float, around: float) -> Callable[[float], tuple[float, float]]:
+        """(roll) -> (GP roll mean, d mean / d roll) at the current planar state, steady
+        (roll_rate = steer_rate = 0) at the planned steer: ONE GP query at ``around`` (the
+        closed-form seed) and its tangent (the GP term is smooth on the scale of a Newton
+        step: its roll length scale is ~1 rad against steps of < 0.01 rad). On two wheels the
+        truck is an inverted pendulum, gravity's roll slope m g l_G cos(roll) / J_t > 0; a
+        learned slope may take away at most half of it, or the equilibrium would jump."""
+        q = ResidualQuery.single(obs.x_dot, obs.y_dot, around, 0.0, steer, obs.speed, 0.0)
+        pred = self.residual.predict(q, variance=False)
+        mu0, dmu0 = float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
+        p = self.p
+        slope = p.mass * p.gravity * p.l_g * math.cos(around) / p.roll_inertia
+        dmu0 = max(dmu0, -0.5 * slope)
+
+        def f(roll: float) -> tuple[float, float]:
+            return mu0 + dmu0 * (roll - around), dmu0
+
+        return f

@@ -1,0 +1,456 @@
+"""Guidance, the first layer of the controller: the phase, the speed command and the
+nominal planar plan (Algorithm 1 line 4) that the CBF-MPC tracks.
+
+Phases: "four-wheel" before the initiation of a four-wheel start; "initiate" during a sharp
+turn (the steer is the initiation's, the roll barriers filter it); "balance" once the roll
+passes ``initiation.handover_roll`` (or from the start on two wheels).
+
+Two kinds (``guidance.guidance``):
+
+* ``planner`` (default): a path and speed profile the truck can follow, from the lattice
+  planner (``control.planner``) within the turn set (``control.turns``), re-planned every
+  ``planner.replan_period_s`` and at once when the truck is off the plan; a new plan
+  replaces the current one only if it is ``keep_plan_margin`` faster. The path follower
+  (``control.follower``) gives the curvature and speed. On four wheels before a sharp turn,
+  the approach (entry point and heading) is planned from the lift's model
+  (``control.initiation``); over a ramp the truck drives straight at the ramp speed.
+* ``paper``: the paper's law: pure pursuit of the goal or of a point ahead on the line
+  (``control.pursuit``), the barrier doing the avoiding; the head-on singularity of
+  DESIGN 2 item 3 is broken deliberately to the LEFT (the side with the larger roll margin
+  of a truck on its right wheels); the sharp turn begins at ``initiation.start_s``.
+
+Either way the nominal yaw rate cancels the learned lateral residual, u_yaw = v kappa -
+a_lat / v, and the plan is the law rolled out over the horizon (u_nom, chi_d).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from control.barriers import head_on_alignment
+from control.config import ControllerConfig
+from control.follower import follow_path
+from control.initiation import LiftModel, lift_speed, nominal_lift_model, plan_sharp_turn_approach
+from control.params import TruckParams
+from control.paths import PlannedPath
+from control.planner import Disc, LatticePlanner, PlanStart, PlanTarget
+from control.pursuit import line_point_ahead, pursuit_curvature
+from control.residual import ResidualModel, ResidualQuery, ZeroResidual
+from control.turns import TurnSet, four_wheel_turns, two_wheel_turns
+from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
+
+Phase = Literal["four-wheel", "initiate", "balance"]
+
+LINE_TARGET_TOLERANCE = 1.0  # [m] a line's planning target is only a point to pass
+CHORD_CLEARANCE = 0.5  # [m] a line target past an obstacle's chord lies this much beyond it
+FOUR_WHEEL_ROLL_MARGIN = math.radians(2.0)  # [rad] a start within this of -phi_G is on four wheels
+
+
+@dataclass(frozen=True)
+class GuidanceState:
+    """What guidance carries from one cycle to the next."""
+
+    phase: Phase = "balance"
+    path: PlannedPath | None = None  # the plan being followed (or the four-wheel approach)
+    path_index: int = 0  # sample of the last projection onto it
+    replan_at: float = -math.inf  # [s]
+    initiate_t0: float | None = None  # [s] when the sharp turn began
+    lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
+    speed_cmd: float | None = None  # [m/s] last speed command (the braking limit)
+
+
+@dataclass(frozen=True)
+class GuidanceOutput:
+    """This cycle's guidance: the phase, the speed command [m/s], the nominal plan u_nom (H, 2)
+    = [u_v, u_yaw] and the states it reaches chi_d (H, 6) = [x, y, roll_e, x_dot, y_dot, 0] at
+    steps 1..H, the roll band [rad] the MPC plans in, and diagnostics."""
+
+    phase: Phase
+    speed_cmd: float
+    u_nom: np.ndarray
+    chi_d: np.ndarray
+    band: RollBand
+    tie_break: bool = False
+    replanned: bool = False
+    plan_ms: float = 0.0
+    path: PlannedPath | None = None
+    timed_out: bool = False
+
+
+class Guidance:
+    """Build once per scenario; ``reset`` gives the first state, ``step`` the next."""
+
+    def __init__(
+        self,
+        params: TruckParams,
+        cfg: ControllerConfig,
+        band: RollBand,
+        obstacles: tuple[Obstacle, ...],
+        ramp: Ramp | None = None,
+        residual: ResidualModel | None = None,
+        lift: LiftModel | None = None,
+    ) -> None:
+        self.p = params
+        self.cfg = cfg
+        self.band = band
+        self.obstacles = obstacles  # grown by the body's reach already
+        self.ramp = ramp
+        self.residual: ResidualModel = residual or ZeroResidual()
+        ini = cfg.initiation
+        self.lift_entry_speed = lift_speed(params, ini.steer, ini.lift_speed_margin)
+        self.lift = lift or nominal_lift_model(
+            params, self.lift_entry_speed, ini.steer, ini.handover_roll, cfg.balance.kp,
+            cfg.balance.kd, band.hi, cfg.safety.roll_rate_max, cfg.steering.steer_max,
+        )  # fmt: skip
+        lim = math.atan(cfg.turns.four_wheel_lateral_fraction * math.tan(params.phi_g))
+        self.four_wheel_band = RollBand(-lim, lim)
+        self.four_wheel_turns = four_wheel_turns(params, cfg.turns, cfg.steering)
+        self.two_wheel_turns = two_wheel_turns(params, band, cfg.turns, cfg.steering)
+        self._disc_margin = 0.0
+        self.discs = self._discs(0.0)
+        self._planners: dict[tuple[float, float, float, bool], LatticePlanner] = {}
+        self.preview_s = cfg.planner.follow_preview_s
+
+    def _discs(self, margin_m: float) -> tuple[Disc, ...]:
+        """Keep-out discs of a plan: the barrier's radius (R + R_eps + body reach + the GP's
+        sigma margin ``margin_m`` [m]) and ``planner.clearance`` more, so that a plan followed
+        with its usual tracking error leaves the barrier inactive."""
+        c = self.cfg.planner.clearance + margin_m
+        return tuple(Disc(o.x, o.y, o.radius + o.buffer + c) for o in self.obstacles)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, state: TruckState | None) -> GuidanceState:
+        four = state is not None and state.roll <= -self.p.phi_g + FOUR_WHEEL_ROLL_MARGIN
+        return GuidanceState(phase="four-wheel" if four else "balance")
+
+    def _next_phase(self, gs: GuidanceState, obs: TruckState, ref: Reference) -> GuidanceState:
+        ini = self.cfg.initiation
+        if gs.phase == "balance":
+            return gs
+        if obs.roll >= ini.handover_roll:
+            return replace(gs, phase="balance", path=None, replan_at=-math.inf)
+        if gs.phase == "four-wheel" and ini.kind == "sharp-turn" and obs.t >= ini.start_s - 1e-9:
+            ready = True
+            if self.cfg.guidance.guidance == "planner" and gs.path is not None:
+                point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+                ready = gs.path.remaining_time(point) <= self.cfg.dt and obs.speed >= 0.95 * self.lift_entry_speed
+            if ready:
+                return replace(gs, phase="initiate", initiate_t0=obs.t)
+        return gs
+
+    # ------------------------------------------------------------------ speed
+    def _lift_speed_command(self, gs: GuidanceState, obs: TruckState) -> tuple[float, GuidanceState]:
+        """During the sharp turn: the entry speed, rising at ``lift_speed_ramp`` while the wheels
+        have not lifted (the model's lift speed is a guess), held once they have."""
+        ini = self.cfg.initiation
+        v = self.lift_entry_speed
+        if gs.lift_speed_held is not None:
+            return max(v, gs.lift_speed_held), gs
+        assert gs.initiate_t0 is not None
+        v = min(v + ini.lift_speed_ramp * (obs.t - gs.initiate_t0), max(ini.max_lift_speed, v))
+        if obs.roll >= -self.p.phi_g + ini.lift_detect_roll:
+            gs = replace(gs, lift_speed_held=v)
+        return v, gs
+
+    def _line_speed(self, obs: TruckState, ref: Reference) -> float:
+        """On a line: its speed plus ``catch_up_gain`` x the along-track error, within
+        [0.6, catch_up_factor] x its speed."""
+        g = self.cfg.guidance
+        ux, uy = ref.line_direction()
+        rx, ry = ref.point(obs.t)
+        along = (rx - obs.x) * ux + (ry - obs.y) * uy
+        return min(max(ref.speed + g.catch_up_gain * along, 0.6 * ref.speed), g.catch_up_factor * ref.speed)
+
+    # ------------------------------------------------------------------ step
+    def step(
+        self, gs: GuidanceState, obs: TruckState, ref: Reference, lateral_accel: float = 0.0,
+        margin_m: float = 0.0,
+    ) -> tuple[GuidanceOutput, GuidanceState]:
+        """One cycle. ``lateral_accel`` [m/s^2]: the learned planar residual normal to the
+        heading (left > 0), which the nominal yaw rate cancels; ``margin_m`` [m]: the barrier's
+        sigma margin this cycle (plans keep clear of it too)."""
+        cfg = self.cfg
+        margin_q = round(margin_m, 1)  # plans see the margin in 0.1 m steps (their cache keys)
+        if margin_q != self._disc_margin:
+            self.discs, self._disc_margin = self._discs(margin_q), margin_q
+        gs = self._next_phase(gs, obs, ref)
+        phase = gs.phase
+        ini = cfg.initiation
+        planner_kind = cfg.guidance.guidance == "planner"
+        turns = self.two_wheel_turns if phase == "balance" else self.four_wheel_turns
+        band = self.band if phase == "balance" else self.four_wheel_band
+        replanned, plan_ms = False, 0.0
+
+        # the plan: (re)planned path, or the approach on four wheels
+        if planner_kind and ref.kind != "free":
+            if phase == "balance":
+                gs, replanned, plan_ms = self._maybe_replan(gs, obs, ref)
+            elif phase == "four-wheel" and ini.kind == "sharp-turn":
+                gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref)
+        if phase == "four-wheel" and ini.kind == "ramp" and gs.path is None and self.ramp is not None:
+            gs = replace(gs, path=self._ramp_path(obs))
+        if phase == "four-wheel" and ini.kind == "sharp-turn" and ref.kind == "free" and gs.path is None and planner_kind:
+            gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref)
+
+        # speed command
+        if phase == "initiate":
+            v_cmd, gs = self._lift_speed_command(gs, obs)
+        elif gs.path is not None:
+            point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+            gs = replace(gs, path_index=point.index)
+            _, v_cmd = gs.path.ahead(point, self.preview_s)
+            if phase == "balance" and ref.kind == "line":
+                v_cmd = min(v_cmd, self._line_speed(obs, ref))
+        elif ref.kind == "line":
+            v_cmd = self._line_speed(obs, ref)
+        else:
+            v_cmd = ref.speed
+        if phase == "four-wheel" and ini.kind == "sharp-turn" and not planner_kind:
+            if obs.t >= ini.start_s - ini.speed_up_s:
+                v_cmd = max(v_cmd, self.lift_entry_speed)
+        if phase == "four-wheel" and ini.kind == "ramp":
+            v_cmd = max(v_cmd, ini.ramp_speed)
+        prev = gs.speed_cmd if gs.speed_cmd is not None else obs.speed
+        # only braking is limited (the reason for the limit); a speed-up before a sharp turn
+        # must not be, or the turn starts slower and the roll filter holds the lift at -35 deg
+        v_cmd = max(v_cmd, prev - cfg.turns.brake_max * cfg.dt)
+        gs = replace(gs, speed_cmd=v_cmd)
+
+        timed_out = phase == "initiate" and gs.initiate_t0 is not None and obs.t - gs.initiate_t0 > ini.timeout_s
+        floor, tie = (-math.inf, False)
+        if not planner_kind and phase == "balance":
+            floor, tie = self._tie_break(obs)
+        u_nom, chi_d = self._rollout(gs, obs, ref, v_cmd, band, turns, lateral_accel, floor)
+        out = GuidanceOutput(
+            phase=phase, speed_cmd=v_cmd, u_nom=u_nom, chi_d=chi_d, band=band, tie_break=tie,
+            replanned=replanned, plan_ms=plan_ms, path=gs.path, timed_out=timed_out,
+        )  # fmt: skip
+        return out, gs
+
+    # ------------------------------------------------------------------ nominal law
+    def _kappa(
+        self, gs: GuidanceState, x: float, y: float, yaw: float, v: float, t: float,
+        ref: Reference, turns: TurnSet, hint: int,
+    ) -> tuple[float, int]:  # fmt: skip
+        """Nominal curvature [1/m] at a (predicted) pose, and the path sample it is nearest."""
+        if ref.kind == "free" and gs.path is None:
+            return 0.0, hint
+        if gs.path is not None:
+            cmd = follow_path(gs.path, x, y, yaw, v, turns, self.cfg.planner, self.preview_s, hint)
+            return cmd.kappa, cmd.point.index
+        g = self.cfg.guidance
+        if ref.kind == "goal":
+            tx, ty = ref.goal
+        else:
+            tx, ty, _ = line_point_ahead(x, y, ref.origin, ref.line_direction(), g.lookahead_s * max(v, ref.speed))
+        kl, kr = turns.kappa_limits(v)
+        return pursuit_curvature(x, y, yaw, tx, ty, kl, kr, g.heading_gain, ref.kind == "goal"), hint
+
+    def _rollout(
+        self, gs: GuidanceState, obs: TruckState, ref: Reference, v_cmd: float, band: RollBand,
+        turns: TurnSet, lateral_accel: float, u_yaw_floor: float,
+    ) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+        """Roll the nominal law forward over the horizon: u_nom (H, 2) and the states it
+        reaches, chi_d = [x, y, roll_e, x_dot, y_dot, 0] at steps 1..H (H, 6). The MPC tracks
+        this plan and departs from it only where a barrier requires. The yaw rate is clipped
+        to the band's BEM bound, g tan(band) / v, and floored at ``u_yaw_floor`` (the paper
+        law's head-on bias)."""
+        cfg = self.cfg
+        h, dt = cfg.mpc.horizon, cfg.dt
+        px, py, yaw = float(obs.x), float(obs.y), float(obs.yaw)
+        v = max(obs.speed, cfg.steering.min_speed)
+        gravity = self.p.gravity
+        u_lo = -gravity * math.tan(band.hi) / v
+        u_hi = -gravity * math.tan(band.lo) / v
+        k_gain = cfg.guidance.speed_gain
+        u_rows: list[tuple[float, float]] = []
+        chi_rows: list[tuple[float, float, float, float, float, float]] = []
+        hint = gs.path_index
+        for k in range(h):
+            u_v = k_gain * (v_cmd - v)
+            kappa, hint = self._kappa(gs, px, py, yaw, v, obs.t + k * dt, ref, turns, hint)
+            u_cmd = min(max(v * kappa - lateral_accel / v, u_lo, u_yaw_floor), u_hi)
+            u_rows.append((u_v, u_cmd))
+            u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has
+            step = dt * (v + 0.5 * dt * u_v)
+            px += step * math.cos(yaw + 0.5 * dt * u_yaw)
+            py += step * math.sin(yaw + 0.5 * dt * u_yaw)
+            yaw += dt * u_yaw
+            v += dt * u_v
+            roll_d = math.atan(-v * u_cmd / gravity)
+            chi_rows.append((px, py, roll_d, v * math.cos(yaw), v * math.sin(yaw), 0.0))
+        return np.array(u_rows, dtype=float).reshape(h, 2), np.array(chi_rows, dtype=float).reshape(h, 6)
+
+    def _tie_break(self, obs: TruckState) -> tuple[float, bool]:
+        """Paper law: the floor [rad/s] of the nominal yaw rate, a left bias when heading at an
+        obstacle centre (DESIGN 2 item 3), -inf otherwise. Applied inside the rollout, so the
+        states the MPC tracks go left too (a bias on u_nom alone, with chi_d still heading at
+        the obstacle, lost to the barrier's local push to the near side)."""
+        g = self.cfg.guidance
+        if not self.cfg.barriers.use_cbf:
+            return -math.inf, False
+        pos = np.array([obs.x, obs.y])
+        heading = np.array([math.cos(obs.yaw), math.sin(obs.yaw)])
+        v = max(obs.speed, self.cfg.steering.min_speed)
+        for ob in self.obstacles:
+            c = np.array([ob.x, ob.y])
+            rho = ob.radius + ob.buffer
+            ahead = float((c - pos) @ heading)
+            if ahead <= 0 or float(np.hypot(*(c - pos))) > rho + max(4.0 * obs.speed, 6.0):
+                continue
+            if abs(head_on_alignment(pos, obs.yaw, c, rho)) < g.tie_break_width:
+                return g.tie_break_fraction * self.p.gravity * math.tan(-self.band.lo) / v, True
+        return -math.inf, False
+
+    # ------------------------------------------------------------------ planning
+    def _turns_now(self, obs: TruckState) -> TurnSet:
+        """The two-wheel turn set with the learned roll residual balanced at the band's edges,
+        at this speed and heading (``control.turns``; the nominal one without a GP)."""
+        if isinstance(self.residual, ZeroResidual):
+            return self.two_wheel_turns
+        v = max(obs.speed, self.cfg.turns.min_speed_two_wheel)
+        edges = np.array([self.band.lo, self.band.hi])
+        steer = np.arctan(
+            -self.p.gravity * np.tan(edges) / (v * v) * self.p.wheelbase * np.cos(edges + self.p.phi_g)
+        )
+        n = 2
+        c, s = math.cos(obs.yaw), math.sin(obs.yaw)
+        q = ResidualQuery(
+            np.full(n, v * c), np.full(n, v * s), edges, np.zeros(n), steer, np.full(n, v), np.zeros(n)
+        )
+        mu = self.residual.predict(q, variance=False, roll_gradient=False).mean[:, 2]
+        return two_wheel_turns(
+            self.p, self.band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
+        )
+
+    def _planner_for(self, turns: TurnSet, v_max: float) -> LatticePlanner:
+        """A planner for ``turn_fraction`` of ``turns`` and top speed ``v_max``, cached on the
+        limits rounded to 2 % (the primitive table costs ~1 ms to build)."""
+        frac = self.cfg.planner.turn_fraction
+        key = (round(turns.a_left, 2), round(turns.a_right, 2), round(v_max, 1), turns.two_wheel)
+        pl = self._planners.get(key)
+        if pl is None:
+            pl = LatticePlanner(turns.scaled(frac), self.cfg.planner, v_max)
+            if len(self._planners) > 32:
+                self._planners.clear()
+            self._planners[key] = pl
+        return pl
+
+    def _line_target(self, x: float, y: float, ref: Reference) -> tuple[PlanTarget, float]:
+        """A line's planning target: the point ``planner.line_lookahead_s`` x its speed past the
+        truck's projection, and past the keep-out discs' chords of the line: chords closer
+        together than that look-ahead count as one stretch, so the target never lies in a gap
+        between two obstacles that the truck could not turn into and out of. Returns the target
+        and its arc length [m]."""
+        u = ref.line_direction()
+        lookahead = self.cfg.planner.line_lookahead_s * ref.speed
+        _, _, s = line_point_ahead(x, y, ref.origin, u, lookahead)
+        ahead = s + lookahead
+        ox, oy = ref.origin
+        chords = []
+        for d in self.discs:
+            wx, wy = d.x - ox, d.y - oy
+            along, perp = wx * u[0] + wy * u[1], wx * u[1] - wy * u[0]
+            if abs(perp) < d.r:
+                half = math.sqrt(d.r * d.r - perp * perp)
+                chords.append([along - half, along + half])
+        stretches: list[list[float]] = []
+        for lo, hi in sorted(chords):
+            if stretches and lo - stretches[-1][1] < lookahead:
+                stretches[-1][1] = max(stretches[-1][1], hi)
+            else:
+                stretches.append([lo, hi])
+        for lo, hi in stretches:
+            if lo < ahead < hi + CHORD_CLEARANCE:
+                ahead = hi + CHORD_CLEARANCE
+        return PlanTarget(ox + ahead * u[0], oy + ahead * u[1], LINE_TARGET_TOLERANCE), ahead
+
+    def _maybe_replan(self, gs: GuidanceState, obs: TruckState, ref: Reference) -> tuple[GuidanceState, bool, float]:
+        """Re-plan when due (module docstring); keep the current plan unless the new one is
+        ``keep_plan_margin`` faster or the truck has left the current one."""
+        pc = self.cfg.planner
+        due = gs.path is None or obs.t >= gs.replan_at
+        off = False
+        point = None
+        if gs.path is not None:
+            point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+            off = abs(point.offset) > pc.replan_offset or abs(point.yaw_error) > pc.replan_heading
+        if not (due or off):
+            return gs, False, 0.0
+        turns = self._turns_now(obs)
+        v_max = ref.speed
+        if ref.kind == "line":
+            target, _ = self._line_target(obs.x, obs.y, ref)
+            v_max = self._line_speed(obs, ref)
+        else:
+            target = PlanTarget(ref.goal[0], ref.goal[1], ref.tolerance)
+        planner = self._planner_for(turns, v_max)
+        v = max(obs.speed, 0.5)
+        start = PlanStart(obs.x, obs.y, obs.yaw, obs.speed, v * obs.yaw_rate)
+        new = planner.plan(obs.t, start, target, self.discs)
+        keep = False
+        if gs.path is not None and point is not None and not off and new.reached:
+            # the current plan's time to the NEW target: what is left of it, then the estimate
+            # from its end (a line's target moves on; past its end a plan is spent)
+            remaining = gs.path.remaining_time(point)
+            if remaining > self.cfg.dt:
+                ex, ey, eyaw = gs.path.end_pose()
+                rest = planner.estimate_time(
+                    np.array([ex]), np.array([ey]), np.array([eyaw]),
+                    np.array([max(gs.path.v[-1], 0.5)]), target, self.discs,
+                )[0]  # fmt: skip
+                keep = gs.path.reached and new.cost + pc.keep_plan_margin >= remaining + rest
+        elif gs.path is not None and point is not None and not off and not new.reached:
+            # a search that ran out of budget does not replace a plan that still leads on
+            keep = gs.path.reached and gs.path.remaining_time(point) > self.cfg.dt
+        gs = replace(gs, replan_at=obs.t + pc.replan_period_s)
+        if keep:
+            return gs, True, new.plan_ms
+        return replace(gs, path=new, path_index=0), True, new.plan_ms
+
+    def _maybe_plan_approach(self, gs: GuidanceState, obs: TruckState, ref: Reference) -> tuple[GuidanceState, bool, float]:
+        """On four wheels before a sharp turn: (re)plan the approach (``control.initiation``)."""
+        import time
+
+        if gs.path is not None and obs.t < gs.replan_at:
+            return gs, False, 0.0
+        t0 = time.perf_counter()
+        estimate = None
+        if ref.kind != "free":
+            planner = self._planner_for(self.two_wheel_turns, ref.speed)
+
+            if ref.kind == "line":
+                target, _ = self._line_target(obs.x, obs.y, ref)
+            else:
+                target = PlanTarget(ref.goal[0], ref.goal[1], ref.tolerance)
+
+            def estimate(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+                return planner.estimate_time(x, y, yaw, v, target, self.discs)
+
+        appr = plan_sharp_turn_approach(
+            obs.t, obs.x, obs.y, obs.yaw, obs.speed, self.cfg.initiation.start_s,
+            self.four_wheel_turns, self.lift, self.discs, estimate,
+        )  # fmt: skip
+        ms = (time.perf_counter() - t0) * 1e3
+        gs = replace(gs, replan_at=obs.t + self.cfg.planner.replan_period_s)
+        if gs.path is not None:
+            point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+            if appr.estimate_s + self.cfg.planner.keep_plan_margin >= gs.path.remaining_time(point) + gs.path.cost:
+                return gs, True, ms
+        path = replace(appr.path, cost=appr.estimate_s - appr.path.duration)
+        return replace(gs, path=path, path_index=0), True, ms
+
+    def _ramp_path(self, obs: TruckState) -> PlannedPath:
+        """Straight over the ramp along its heading, from the truck's projection on the ramp's
+        line to 3 m past its far end, at the ramp speed."""
+        r = self.ramp
+        assert r is not None
+        c, s = math.cos(r.yaw), math.sin(r.yaw)
+        along = (obs.x - r.x) * c + (obs.y - r.y) * s
+        x0, y0 = r.x + along * c, r.y + along * s
+        length = max(r.length + 3.0 - along, 1.0)
+        return PlannedPath.straight(obs.t, x0, y0, r.yaw, self.cfg.initiation.ramp_speed, length)

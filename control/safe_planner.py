@@ -1,0 +1,166 @@
+"""The safe planner, the second layer: the CBF-MPC (eq 18) that tracks guidance's nominal plan
+and departs from it only where an obstacle barrier requires (``control.mpc`` builds the QP,
+``control.qp`` solves it; built once per horizon and obstacle count, warm-started from the
+previous plan shifted by one step).
+
+The barriers see every obstacle grown by the body's reach (``footprint_radius``) and by the
+GP's uncertainty margin (DESIGN 2 item 8). The planned u_v may fall up to ``brake_band``
+below the speed loop's; that braking is applied to the speed command (v_cmd + (u_v -
+u_v,nom) / speed_gain), within the braking limit, so a barrier can slow the truck where no
+turn clears.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from control.barriers import HocbfGains
+from control.config import ControllerConfig
+from control.guidance import GuidanceOutput
+from control.mpc import (
+    MpcLinearization,
+    MpcObstacle,
+    MpcProblem,
+    RollLoopModel,
+    build_mpc_qp,
+    kinematic_turn_model,
+    mpc_shape,
+)
+from control.params import TruckParams
+from control.qp import SOLUTION_STATUSES, make_qp_solver
+from control.roll_law import scheduled_gains
+from control.types import Obstacle, TruckState
+
+
+@dataclass(frozen=True)
+class SafePlannerState:
+    """The last certified plan (H, 2) = [u_v, u_yaw] per step, and the speed command applied
+    last cycle [m/s] (the braking limit)."""
+
+    plan: np.ndarray
+    have_plan: bool = False
+    speed_cmd: float | None = None
+
+
+@dataclass(frozen=True)
+class SafePlan:
+    """This cycle's certified plan (H, 2), the speed command after the barrier's braking
+    [m/s], the yaw rate the last plan asked at this step (for the BEM's yaw-rate integral),
+    the QP's outcome and its linearisation (predicted states, barrier values)."""
+
+    plan: np.ndarray
+    speed_cmd: float
+    u_yaw_last_plan: float | None
+    solved: bool
+    status: str
+    iterations: int
+    solve_ms: float
+    slacks: np.ndarray
+    linearization: MpcLinearization
+
+
+class SafePlanner:
+    """Build once per scenario (the QP's shape is fixed by the horizon and obstacle count)."""
+
+    def __init__(self, params: TruckParams, cfg: ControllerConfig, obstacles: tuple[Obstacle, ...]) -> None:
+        self.p = params
+        self.cfg = cfg
+        b = cfg.barriers
+        self.obstacles = obstacles if b.use_cbf else ()
+        self.gains = (
+            HocbfGains.paper(*b.paper_gamma) if b.cbf_gains == "paper" else HocbfGains.from_poles(*b.obstacle_poles)
+        )
+        self.solver = make_qp_solver(cfg.mpc.backend, mpc_shape(cfg.mpc.horizon, len(self.obstacles)))
+
+    def reset(self) -> SafePlannerState:
+        return SafePlannerState(plan=np.zeros((self.cfg.mpc.horizon, 2)))
+
+    def step(
+        self,
+        st: SafePlannerState,
+        obs: TruckState,
+        g: GuidanceOutput,
+        lateral: np.ndarray,
+        roll_mu: float,
+        roll_e_offset: float,
+        margin_m: float,
+        h_margin: float,
+    ) -> tuple[SafePlan, SafePlannerState]:
+        """One QP. ``lateral`` (2,): the GP's planar mean normal to the heading [m/s^2];
+        ``roll_mu`` its roll mean [rad/s^2]; ``roll_e_offset`` the BEM's shift from the
+        nominal closed form last cycle [rad]; ``margin_m`` the sigma margin on rho [m],
+        ``h_margin`` the paper's variance margin on h [m^2]."""
+        cfg, p = self.cfg, self.p
+        mc = cfg.mpc
+        h = mc.horizon
+        band = g.band
+        speed = max(obs.speed, cfg.steering.min_speed)
+        # BEM band: band.lo <= atan(-v u / g) <= band.hi
+        u_lo, u_hi = -p.gravity * math.tan(band.hi) / speed, -p.gravity * math.tan(band.lo) / speed
+        u_nom = g.u_nom
+        if st.have_plan:
+            u_bar = np.vstack([st.plan[1:], st.plan[-1:]])
+            u_bar[:, 0] = u_nom[:, 0]
+            u_bar[:, 1] = np.clip(u_bar[:, 1], u_lo, u_hi)
+        else:
+            u_bar = u_nom.copy()
+        s0 = np.array([obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate])
+        if math.hypot(obs.x_dot, obs.y_dot) < 1e-3:
+            s0[2:4] = speed * np.array([math.cos(obs.yaw), math.sin(obs.yaw)])
+        gains = scheduled_gains(cfg.balance.kp, cfg.balance.kd, obs.speed, cfg.balance.gain_schedule_speed)
+        roll_model = RollLoopModel(
+            kp=gains.kp, kd=gains.kd, k_gravity=p.mass * p.gravity * p.l_g / p.roll_inertia,
+            k_steer=p.mass * p.l_g / p.roll_inertia, gravity=p.gravity, roll_mu=roll_mu,
+            roll_e_offset=roll_e_offset,
+        )  # fmt: skip
+        # The plan-rate limit is taken about the last plan's yaw rate clipped into this cycle's
+        # band: a plan made under another band (four wheels, before the handover) would make
+        # the limit and the band disjoint, and the QP infeasible from then on.
+        u_yaw_last = float(st.plan[0, 1]) if st.have_plan else float(u_bar[0, 1])
+        u_yaw_prev = min(max(u_yaw_last, u_lo), u_hi)
+        if g.phase != "balance":  # four wheels: no roll loop; the truck turns at the planned rate
+            s0[4], s0[5] = math.atan(-speed * u_yaw_last / p.gravity), 0.0
+            roll_model = kinematic_turn_model(p.gravity)
+        mpc_obs = tuple(
+            MpcObstacle(o.x, o.y, o.radius + o.buffer + margin_m, h_margin) for o in self.obstacles
+        )
+        problem = MpcProblem(
+            dt=cfg.dt, s0=s0, u_bar=u_bar, u_nom=u_nom, ref=g.chi_d,
+            accel_offset=np.tile(lateral, (h, 1)), roll_model=roll_model, obstacles=mpc_obs,
+            gains=self.gains, w_state=np.array(mc.w_state), w_input=np.array(mc.w_input),
+            slack_weight=cfg.barriers.slack_weight, roll_band=(band.lo, band.hi),
+            speed_band=mc.speed_band, brake_band=mc.brake_band, u_yaw_prev=u_yaw_prev,
+            u_yaw_step_max=p.gravity * cfg.turns.plan_roll_rate_max * cfg.dt / speed,
+        )  # fmt: skip
+        data, lin = build_mpc_qp(problem)
+        result = self.solver.solve(data)
+        n_u = 2 * h
+        solved = result.status in SOLUTION_STATUSES
+        if solved:
+            plan = result.z[:n_u].reshape(h, 2)
+            slacks = result.z[n_u:]
+        else:  # keep the shifted previous plan; the roll filter still guards the roll
+            plan = u_bar
+            slacks = np.zeros(len(self.obstacles) * h)
+        speed_cmd = g.speed_cmd
+        if mc.brake_band > 0 and solved:
+            brake = min(float(plan[0, 0] - u_nom[0, 0]), 0.0) / cfg.guidance.speed_gain
+            if brake < 0:
+                prev = st.speed_cmd if st.speed_cmd is not None else speed_cmd
+                speed_cmd = max(speed_cmd + brake, prev - cfg.turns.brake_max * cfg.dt)
+                if g.phase == "balance":
+                    # never below the slowest two-wheel speed: the roll law's authority falls
+                    # with v (steering per unit roll acceleration grows as 1 / v^2)
+                    speed_cmd = max(speed_cmd, min(cfg.turns.min_speed_two_wheel, g.speed_cmd))
+        out = SafePlan(
+            plan=plan, speed_cmd=speed_cmd, u_yaw_last_plan=u_yaw_prev if st.have_plan else None,
+            solved=solved, status=result.status, iterations=int(result.iterations),
+            solve_ms=float(result.solve_ms), slacks=slacks, linearization=lin,
+        )  # fmt: skip
+        new_state = SafePlannerState(
+            plan=plan.copy() if solved else st.plan, have_plan=st.have_plan or solved, speed_cmd=speed_cmd
+        )
+        return out, new_state
