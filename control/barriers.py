@@ -26,10 +26,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
-from scipy.stats import norm
+from scipy.special import ndtri
 
 
 @dataclass(frozen=True)
@@ -56,11 +55,11 @@ class HocbfGains:
         return self.k1 * self.k1 >= 4.0 * self.k0
 
 
-@lru_cache(maxsize=16)
 def z_score(probability: float) -> float:
-    """Two-sided z for probability eta: P(|N(0,1)| <= z) = eta (cached: scipy's ppf costs
-    ~0.2 ms, a tenth of a control cycle)."""
-    return float(norm.ppf(0.5 + 0.5 * probability))
+    """Two-sided z for probability eta: P(|N(0,1)| <= z) = eta, i.e.
+    z = Phi^-1((1 + eta) / 2) with Phi the standard normal CDF (``scipy.special.ndtri``, a
+    ufunc of about a microsecond: ``scipy.stats`` would cost 0.7 s of import for it)."""
+    return float(ndtri(0.5 + 0.5 * probability))
 
 
 def sigma_margin(sigma_acc: float, probability: float, horizon_s: float) -> float:

@@ -123,12 +123,67 @@ def model_array_shapes(n: int, d: int) -> dict[str, tuple[int, ...]]:
         "y_mean": (3,),
         "y_scale": (3,),
         "alpha": (3, n),
-        "chol": (3, n, n),
+        "chol": (3, n, n),  # absent (None) when the factors are rebuilt on first use
         "length_scales": (3, d),
         "signal_variance": (3,),
         "noise_variance": (3,),
         "log_marginal_likelihood": (3,),
     }
+
+
+DEFAULT_SUBSET = 250  # m, the points per output of the predictor's "subset" variance
+
+
+@dataclass(frozen=True, eq=False)
+class SubsetFactors:
+    """What the predictor's ``"subset"`` variance needs, per output o (``learning.predictor``,
+    ``_inducing_factors``): the m pivots S_o of a greedy pivoted Cholesky of the noise-free
+    kernel and the explicit inverse of the Cholesky factor of K_o[S_o, S_o] (with its noise),
+
+        var_S(z) = s2 - |L_S^-1 k_S(z)|^2,   L_S L_S^T = K[S, S].
+
+    Kept with the model (and in its file) so that loading needs neither the (3, N, N) factors
+    nor the pivoting: O(m^2) numbers instead of O(N^3) work (N = 2500, m = 250: 1.5 MB, and
+    ~2 s of load time and 0.3 GB of memory saved). The pivots depend on the last bits of
+    K = L L^T (near-ties in the greedy choice), so computing them once, on one BLAS thread,
+    also makes the variance independent of the thread count of the machine that loads.
+
+    ``idx`` (3, m) int64 indices into the training set; ``linv`` (3, m, m) lower triangular
+    [1 / standardised target units]; ``residual`` (3,) the largest Nystrom residual at the
+    training points over s2 (a diagnostic, 0 at S).
+    """
+
+    idx: np.ndarray
+    linv: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def size(self) -> int:
+        """m, the number of points of each subset."""
+        return int(self.idx.shape[1])
+
+    def check(self, n_train: int) -> None:
+        """Shapes, index range and uniqueness, triangularity and a positive diagonal
+        (ValueError naming the problem); consistency with a kernel is
+        :meth:`ResidualGP.check_subset`."""
+        m = self.idx.shape[1] if self.idx.ndim == 2 else -1
+        if self.idx.shape != (3, m) or not 0 < m < n_train:
+            raise ValueError(
+                f"subset indices have shape {self.idx.shape}, expected (3, m), 0 < m < {n_train}"
+            )
+        if self.linv.shape != (3, m, m) or self.residual.shape != (3,):
+            raise ValueError(
+                f"subset factors have shapes {self.linv.shape}, {self.residual.shape}, "
+                f"expected (3, {m}, {m}), (3,)"
+            )
+        if self.idx.min() < 0 or self.idx.max() >= n_train:
+            raise ValueError(f"subset indices must lie in [0, {n_train})")
+        if any(np.unique(row).size != m for row in self.idx):
+            raise ValueError("subset indices must be distinct within each output")
+        if np.any(np.triu(self.linv, k=1)):
+            raise ValueError("subset factors must be lower triangular")
+        if not np.all(np.diagonal(self.linv, axis1=1, axis2=2) > 0):
+            raise ValueError("subset factors must have a positive diagonal")
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,18 +210,21 @@ class ResidualGP:
     y_scale: np.ndarray
     x_train: np.ndarray
     alpha: np.ndarray
-    chol: np.ndarray
     length_scales: np.ndarray
     signal_variance: np.ndarray
     noise_variance: np.ndarray
     log_marginal_likelihood: np.ndarray
     jitter: float
     metadata: GPMetadata
+    # None: rebuilt from x_train and the hyperparameters on first use (:meth:`cholesky`)
+    chol: np.ndarray | None = field(default=None, kw_only=True)
+    # the "subset" variance's factors, if computed (:class:`SubsetFactors`)
+    subset: SubsetFactors | None = field(default=None, kw_only=True)
 
     def __post_init__(self) -> None:
         n, d = self.x_train.shape
         for name, shape in model_array_shapes(n, d).items():
-            if getattr(self, name).shape != shape:
+            if getattr(self, name) is not None and getattr(self, name).shape != shape:
                 raise ValueError(
                     f"ResidualGP.{name} has shape {getattr(self, name).shape}, expected {shape}"
                 )
@@ -184,8 +242,54 @@ class ResidualGP:
         for name in ("x_scale", "y_scale", "length_scales", "signal_variance", "noise_variance"):
             if not np.all(getattr(self, name) > 0):
                 raise ValueError(f"ResidualGP.{name} must be > 0")
-        if not np.all(np.diagonal(self.chol, axis1=1, axis2=2) > 0):
+        if self.chol is not None and not np.all(np.diagonal(self.chol, axis1=1, axis2=2) > 0):
             raise ValueError("ResidualGP.chol must have a positive diagonal")
+        if self.subset is not None:
+            self.subset.check(n)
+
+    def cholesky(self) -> np.ndarray:
+        """The lower Cholesky factors L_o of K_o, (3, N, N): the model's own, or rebuilt by
+        :func:`cholesky_factors` on the first call (~1 s and 150 MB at N = 2500) and kept.
+        Raises ValueError if a kernel matrix is not positive definite."""
+        if self.chol is None:
+            try:
+                chol = cholesky_factors(
+                    self.x_train, self.length_scales, self.signal_variance,
+                    self.noise_variance, self.jitter,
+                )  # fmt: skip
+            except np.linalg.LinAlgError:
+                raise ValueError(
+                    "kernel matrix is not positive definite (cannot rebuild the Cholesky factors)"
+                ) from None
+            object.__setattr__(self, "chol", chol)  # a cache: the model's values are unchanged
+        assert self.chol is not None
+        return self.chol
+
+    def kernel_block(self, o: int, idx: np.ndarray) -> np.ndarray:
+        """K_o[S, S] = s2_o exp(-1/2 |z_i - z_j|^2_{W_o}) + (n2_o + jitter) I for the
+        training points ``idx`` (m,), (m, m), computed from the hyperparameters."""
+        from scipy.spatial.distance import pdist, squareform
+
+        d2 = squareform(pdist(self.x_train[idx] / self.length_scales[o], metric="sqeuclidean"))
+        K = self.signal_variance[o] * np.exp(-0.5 * d2)
+        K[np.diag_indices_from(K)] += self.noise_variance[o] + self.jitter
+        return K
+
+    def check_subset(self, tol: float = 1e-8) -> None:
+        """The subset factors belong to this model's kernel: max |L_S^-1 K[S, S] L_S^-T - I|
+        <= ``tol`` per output (O(m^3), a few ms; ~1e-13 for the shipped twin GP). Raises
+        ValueError naming the output otherwise."""
+        if self.subset is None:
+            return
+        for o in range(3):
+            B = self.subset.linv[o]
+            err = float(np.abs(B @ self.kernel_block(o, self.subset.idx[o]) @ B.T
+                               - np.eye(B.shape[0])).max())  # fmt: skip
+            if not err <= tol:
+                raise ValueError(
+                    f"subset factors of output {self.output_names[o]} do not match the kernel "
+                    f"(|L^-1 K L^-T - I| = {err:.3g} > {tol:g})"
+                )
 
     @property
     def n_train(self) -> int:

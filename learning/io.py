@@ -1,6 +1,6 @@
 """Save and load data sets and GP models as ``.npz`` files, never with pickle.
 
-Format (schema version ``SCHEMA_VERSION`` = 2; version 1 files still load). One ``.npz``
+Format (schema version ``SCHEMA_VERSION`` = 3; versions 1 and 2 still load). One ``.npz``
 (zip) archive per object holding
 only numeric arrays plus one ``uint8`` array ``__meta_json__`` with UTF-8 JSON metadata.
 Embedding the JSON (instead of a sidecar file) keeps one file per object, so one
@@ -29,10 +29,21 @@ units, see ``learning.gp``). JSON: ``schema_version, kind, feature_set, feature_
 output_names, nominal_variant, jitter, metadata (GPMetadata), factors, content_hash``.
 
 ``factors`` (v2) is ``"stored"`` (the (3, N, N) Cholesky factors are in the file, as in v1)
-or ``"recomputed"``: ``chol`` is left out and rebuilt on load from ``x_train`` and the
+or ``"recomputed"``: ``chol`` is left out and rebuilt from ``x_train`` and the
 hyperparameters exactly as scikit-learn built it (``learning.gp.cholesky_factors``). That
-shrinks a 1000-point model from ~12 MB to ~0.1 MB for ~0.1 s of work per load; the
-predictions agree with the stored-factor model to round-off (a test checks it).
+shrinks a 1000-point model from ~12 MB to ~0.1 MB; the predictions agree with the
+stored-factor model to round-off (a test checks it).
+
+``subset`` (v3) is m, or null: with m, three more arrays hold the factors of the
+predictor's ``"subset"`` variance (``learning.gp.SubsetFactors``): ``subset_idx`` int64
+(3, m), ``subset_linv`` (3, m, m) lower triangular, ``subset_residual`` (3,). They are
+computed on save exactly as a load would compute them (from the factors the file will give,
+on one BLAS thread), checked on load against the kernel (|L_S^-1 K[S, S] L_S^-T - I| <=
+1e-8), and spare the load the (3, N, N) factors: a ``"recomputed"`` file with them rebuilds
+``chol`` only when the ``"exact"`` or ``"lowrank"`` variance asks for it
+(``ResidualGP.cholesky``), one without them (v1, v2, or ``subset_size=None``) at load as
+before. For the shipped twin GP (N = 2500, m = 250) that is 0.9 MB more file for ~2 s and
+0.3 GB less at load, with bit-identical predictions (a test checks it).
 
 ``content_hash`` is the sha256 over the arrays (sorted by name; dtype, shape, bytes) and is
 checked on load. Saves are atomic: a temporary file in the target directory, fsync,
@@ -49,7 +60,7 @@ import os
 import tempfile
 import zipfile
 import zlib
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,12 +69,18 @@ import numpy as np
 from control.params import TruckParams
 from learning.dataset import ResidualDataset, array_digest
 from learning.features import get_feature_set
-from learning.gp import GPMetadata, ResidualGP, cholesky_factors, model_array_shapes
+from learning.gp import (
+    DEFAULT_SUBSET,
+    GPMetadata,
+    ResidualGP,
+    SubsetFactors,
+    model_array_shapes,
+)
 from learning.residuals import NOMINAL_VARIANTS, TARGET_NAMES, TARGET_UNITS
 from learning.samples import RAW_COLUMNS, RAW_UNITS, Samples
 
-SCHEMA_VERSION = 2
-READABLE_SCHEMA_VERSIONS = (1, 2)
+SCHEMA_VERSION = 3
+READABLE_SCHEMA_VERSIONS = (1, 2, 3)
 FACTORS = ("stored", "recomputed")
 META_KEY = "__meta_json__"
 KIND_DATASET = "residual_dataset"
@@ -82,6 +99,8 @@ _MODEL_ARRAYS = (
     "noise_variance",
     "log_marginal_likelihood",
 )
+_SUBSET_ARRAYS = ("subset_idx", "subset_linv", "subset_residual")
+_INT_ARRAYS = ("subset_idx",)
 _DATASET_ARRAYS = ("features", "targets", "raw", "training_wheel")
 
 
@@ -167,15 +186,32 @@ def save_dataset(path: str | os.PathLike[str], dataset: ResidualDataset) -> Path
 
 
 def save_model(
-    path: str | os.PathLike[str], model: ResidualGP, *, store_factors: bool = True
+    path: str | os.PathLike[str],
+    model: ResidualGP,
+    *,
+    store_factors: bool = True,
+    subset_size: int | None = DEFAULT_SUBSET,
 ) -> Path:
     """Write ``model`` atomically to ``path`` (see module docstring for the format).
 
     ``store_factors=False`` leaves the Cholesky factors out (``factors = "recomputed"``):
-    the file holds O(N d) instead of O(N^2) numbers (the shipped default GP uses it)."""
+    the file holds O(N d) instead of O(N^2) numbers (the shipped default GP uses it).
+    ``subset_size`` m < N also stores the ``"subset"`` variance's factors for m points (the
+    model's own if it has them for that m, else computed from the factors a load of this
+    file will give); None leaves them out."""
     names = _MODEL_ARRAYS if store_factors else tuple(k for k in _MODEL_ARRAYS if k != "chol")
-    arrays = {k: np.ascontiguousarray(getattr(model, k), dtype=np.float64) for k in names}
+    arrays = {
+        k: np.ascontiguousarray(model.cholesky() if k == "chol" else getattr(model, k),
+                                dtype=np.float64)
+        for k in names
+    }  # fmt: skip
+    sub = _subset_to_store(model, store_factors, subset_size)
+    if sub is not None:
+        arrays["subset_idx"] = np.ascontiguousarray(sub.idx, dtype=np.int64)
+        arrays["subset_linv"] = np.ascontiguousarray(sub.linv, dtype=np.float64)
+        arrays["subset_residual"] = np.ascontiguousarray(sub.residual, dtype=np.float64)
     meta = {
+        "subset": None if sub is None else sub.size,
         "factors": "stored" if store_factors else "recomputed",
         "schema_version": SCHEMA_VERSION,
         "kind": KIND_MODEL,
@@ -187,6 +223,22 @@ def save_model(
         "metadata": model.metadata.to_json_dict(),
     }
     return _atomic_savez(Path(path), arrays, meta)
+
+
+def _subset_to_store(
+    model: ResidualGP, store_factors: bool, subset_size: int | None
+) -> SubsetFactors | None:
+    """The subset factors a file of ``model`` carries: computed from the Cholesky factors a
+    load will see (the stored ones, or ``cholesky_factors`` rebuilt as on load), so that the
+    file predicts exactly as if the loader had computed them itself."""
+    if subset_size is None or subset_size >= model.n_train:
+        return None
+    if model.subset is not None and model.subset.size == subset_size:
+        return model.subset
+    from learning.predictor import subset_factors
+
+    as_loaded = model if store_factors else replace(model, chol=None, subset=None)
+    return subset_factors(as_loaded, subset_size)
 
 
 # -- reading ----------------------------------------------------------------------------------
@@ -247,6 +299,8 @@ def _read_npz(path: Path, kind: str, names: tuple[str, ...]) -> tuple[dict[str, 
         )
     if kind == KIND_MODEL and meta.get("factors", "stored") == "recomputed":
         names = tuple(k for k in names if k != "chol")
+    if kind == KIND_MODEL and meta.get("subset") is not None:
+        names = (*names, *_SUBSET_ARRAYS)
     missing = [k for k in names if k not in arrays]
     extra = sorted(set(arrays) - set(names))
     if missing or extra:
@@ -255,7 +309,7 @@ def _read_npz(path: Path, kind: str, names: tuple[str, ...]) -> tuple[dict[str, 
         )
         raise _fail(path, ", ".join(parts))
     for k, a in arrays.items():
-        want = np.bool_ if k == "training_wheel" else np.float64
+        want = np.bool_ if k == "training_wheel" else np.int64 if k in _INT_ARRAYS else np.float64
         if a.dtype != want:
             raise _fail(path, f"array {k!r} has dtype {a.dtype}, expected {np.dtype(want)}")
         if want is np.float64 and not np.all(np.isfinite(a)):
@@ -362,37 +416,46 @@ def load_model(path: str | os.PathLike[str]) -> ResidualGP:
     factors = meta.get("factors", "stored")
     if factors not in FACTORS:
         raise _fail(p, f"metadata 'factors' is {factors!r}, expected one of {list(FACTORS)}")
-    if factors == "recomputed":
-        try:
-            arrays["chol"] = cholesky_factors(
-                arrays["x_train"],
-                arrays["length_scales"],
-                arrays["signal_variance"],
-                arrays["noise_variance"],
-                jitter,
-            )
-        except np.linalg.LinAlgError:
-            raise _fail(
-                p, "kernel matrix is not positive definite (cannot rebuild factors)"
-            ) from None
-    chol = arrays["chol"]
-    if not np.all(np.diagonal(chol, axis1=1, axis2=2) > 0):
-        raise _fail(p, "Cholesky factors must have a positive diagonal")
-    if np.any(np.triu(chol, k=1)):
-        raise _fail(p, "Cholesky factors must be lower triangular")
+    m = meta.get("subset")
+    if m is not None and (not isinstance(m, int) or isinstance(m, bool) or not 0 < m < n):
+        raise _fail(p, f"metadata 'subset' is {m!r}, expected null or an integer in (0, {n})")
+    if m is not None and arrays["subset_idx"].shape != (3, m):
+        raise _fail(
+            p, f"array 'subset_idx' has shape {arrays['subset_idx'].shape}, expected {(3, m)}"
+        )
+    chol = arrays.get("chol")
+    if chol is not None:
+        if not np.all(np.diagonal(chol, axis1=1, axis2=2) > 0):
+            raise _fail(p, "Cholesky factors must have a positive diagonal")
+        if np.any(np.triu(chol, k=1)):
+            raise _fail(p, "Cholesky factors must be lower triangular")
     try:
         metadata = GPMetadata.from_json_dict(_need(p, meta, "metadata", dict))
-        return ResidualGP(
+        subset = None
+        if m is not None:
+            subset = SubsetFactors(arrays["subset_idx"], arrays["subset_linv"],
+                                   arrays["subset_residual"])  # fmt: skip
+        model = ResidualGP(
             feature_set=fs_name,
             feature_names=names,
             output_names=TARGET_NAMES,
             nominal_variant=variant,  # type: ignore[arg-type]
             jitter=jitter,
             metadata=metadata,
-            **{k: arrays[k] for k in _MODEL_ARRAYS},
+            subset=subset,
+            **{k: arrays[k] for k in _MODEL_ARRAYS if k in arrays},
         )
+        model.check_subset()
     except (TypeError, ValueError, KeyError) as exc:
         raise _fail(p, f"inconsistent contents ({exc})") from None
+    if model.chol is None and model.subset is None:
+        # no subset factors (v1, v2, subset_size=None): every variance mode needs the full
+        # factors, so rebuild them now, where a broken file is reported as such
+        try:
+            model.cholesky()
+        except ValueError as exc:
+            raise _fail(p, str(exc)) from None
+    return model
 
 
 def read_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -55,7 +55,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
-from learning.gp import ResidualGP
+from learning.gp import DEFAULT_SUBSET, ResidualGP, SubsetFactors
 from learning.residuals import TARGET_NAMES
 
 VarianceMode = Literal["exact", "lowrank", "subset"]
@@ -141,6 +141,35 @@ def _inducing_factors(
     return idx, np.ascontiguousarray(Linv), float(diag.max() / s2)
 
 
+def subset_factors(model: ResidualGP, n_subset: int = DEFAULT_SUBSET) -> SubsetFactors:
+    """The ``"subset"`` variance's factors of ``model`` for m = ``n_subset`` points per
+    output (:func:`_inducing_factors` on the model's Cholesky factors), on one BLAS thread:
+    the greedy pivots follow the last bits of K = L L^T, which differ between thread counts
+    (a different subset on 2 threads than on 1, for the shipped twin GP), and the runner
+    computes on one thread (``scenarios.runner.run_scenario``)."""
+    from threadpoolctl import threadpool_limits
+
+    n = model.n_train
+    if not 0 < n_subset < n:
+        raise ValueError(f"n_subset must lie in (0, {n}), got {n_subset}")
+    with threadpool_limits(limits=1):
+        L = model.cholesky()
+        parts = [
+            _inducing_factors(
+                np.ascontiguousarray(L[o]),
+                model.noise_variance[o] + model.jitter,
+                model.signal_variance[o],
+                n_subset,
+            )
+            for o in range(3)
+        ]
+    return SubsetFactors(
+        idx=np.stack([p[0] for p in parts]).astype(np.int64),
+        linv=np.stack([p[1] for p in parts]),
+        residual=np.array([p[2] for p in parts]),
+    )
+
+
 def _as_2d(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
     x = np.asarray(features, dtype=np.float64)
     single = x.ndim == 1
@@ -154,8 +183,11 @@ class ResidualPredictor:
     """Cached evaluator of a :class:`ResidualGP` (see module docstring for the maths).
 
     Methods never mutate the predictor. Construction is cheap for ``"exact"`` (views of the
-    model's arrays plus the cached Z W) and O(N^3) for ``"lowrank"`` (an eigendecomposition
-    per output, ~1-2 s at N = 1000).
+    model's arrays plus the cached Z W; the model rebuilds its Cholesky factors on first use
+    if its file did not store them), O(N^3) for ``"lowrank"`` (an eigendecomposition per
+    output, ~1-2 s at N = 1000), and for ``"subset"`` cheap when the model carries
+    :class:`learning.gp.SubsetFactors` of size ``n_subset`` (a file saved with them), else
+    the factors and a pivoted Cholesky (~2 s at N = 2500, :func:`subset_factors`).
     """
 
     def __init__(
@@ -164,7 +196,7 @@ class ResidualPredictor:
         *,
         variance: VarianceMode = "exact",
         lowrank_tol: float = 1e-3,
-        n_subset: int = 250,
+        n_subset: int = DEFAULT_SUBSET,
     ) -> None:
         if variance not in ("exact", "lowrank", "subset"):
             raise ValueError(f"variance must be 'exact', 'lowrank' or 'subset', got {variance!r}")
@@ -201,16 +233,19 @@ class ResidualPredictor:
         self._ind_idx: list[np.ndarray | None] = [None, None, None]
         self._ind_B: list[np.ndarray | None] = [None, None, None]
         self.subset_residual = np.zeros(3)  # max Nystrom residual / s2 at the data (subset)
+        if variance == "subset" and n_subset < n:
+            # the model's own factors when they are for this m (a loaded file's), else now
+            sub = model.subset
+            if sub is None or sub.size != n_subset:
+                sub = subset_factors(model, n_subset)
+            for o in range(3):
+                self._ind_idx[o], self._ind_B[o] = sub.idx[o], sub.linv[o]
+                self.subset_residual[o] = sub.residual[o]
+                self.lowrank_rank[o] = sub.size
         for o in range(3):
-            L = np.ascontiguousarray(model.chol[o])
-            if variance == "subset" and n_subset < n:
-                idx, B, resid = _inducing_factors(
-                    L, model.noise_variance[o] + model.jitter, self._s2[o], n_subset
-                )
-                self._ind_idx[o], self._ind_B[o] = idx, B
-                self.subset_residual[o] = resid
-                self.lowrank_rank[o] = idx.size
+            if self._ind_idx[o] is not None:
                 continue
+            L = np.ascontiguousarray(model.cholesky()[o])
             if variance == "lowrank":
                 lam, U = np.linalg.eigh(L @ L.T)
                 lam, U = lam[::-1], U[:, ::-1]  # descending

@@ -7,8 +7,9 @@ the paper's GP, 1000 excitation points of the analytic plant against the paper's
 model (``learning.gp.fit_default_paper_gp``, causal features without the steer rate),
 fitted once (~20-40 s) and cached as
 ``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v3.npz; for the
-twin the file shipped as ``scenarios/data/default-gp-twin.npz`` (1000 points of randomised
-twins, Cholesky factors rebuilt on load; the command that made it is in its metadata,
+twin the file shipped as ``scenarios/data/default-gp-twin.npz`` (2500 points of randomised
+twins; it stores the factors of its ``"subset"`` variance, so loading builds no (3, N, N)
+Cholesky factors, ``learning.io``; the command that made it is in its metadata,
 ``extra.reproduce``, and in README.md).
 
 Consistency with the controller. A GP file records the feature set, the nominal variant

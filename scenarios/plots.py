@@ -3,21 +3,26 @@
 Uses ``matplotlib.figure.Figure`` directly (Agg canvas, no pyplot global state), so it is
 safe in worker processes and never opens a window. Angles are plotted in degrees.
 Missing trajectory columns just leave the corresponding curve out.
+
+matplotlib is imported on the first figure, not with this module: the runner imports it for
+every run, and matplotlib costs ~0.4 s of start-up that a run without plots (a sweep with
+``--no-plots``, the Gymnasium environment) never needs.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.figure import Figure
-from matplotlib.patches import Circle
 
 from scenarios.metrics import reference_xy
 from scenarios.spec import ScenarioSpec
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 Trajectory = Mapping[str, Any]
 DPI = 120
@@ -28,6 +33,8 @@ def _deg(a: Any) -> np.ndarray:
 
 
 def _figure(w: float, h: float, **adjust: float) -> Figure:
+    from matplotlib.figure import Figure
+
     # Fixed margins instead of a layout engine: constrained layout doubles the plot time.
     fig = Figure(figsize=(w, h))
     fig.subplots_adjust(**{"left": 0.11, "right": 0.97, "bottom": 0.1, "top": 0.92, **adjust})
@@ -80,6 +87,8 @@ def _clip_h(ax: Axes, spec: ScenarioSpec, values: list[np.ndarray]) -> None:
 
 def draw_scene(ax: Axes, spec: ScenarioSpec) -> None:
     """Obstacles (solid), their buffers (gray annulus), start, goal, reference line."""
+    from matplotlib.patches import Circle
+
     for i, o in enumerate(spec.obstacles):
         if o.buffer > 0:
             ax.add_patch(
