@@ -21,7 +21,7 @@ import numpy as np
 from twin import names
 from twin.interface import Obstacle, Ramp
 from twin.scene import build_scene_spec, compile_spec
-from twin.snapshot import SnapshotUnavailable, _dress
+from twin.snapshot import SnapshotUnavailable, _dress  # frames dressed like snapshot.png
 
 
 class RenderUnavailable(SnapshotUnavailable):
