@@ -73,10 +73,9 @@ import statistics
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import clarabel
-import cvxpy as cp
 import numpy as np
 import scipy.sparse as sp
 
@@ -94,6 +93,9 @@ __all__ = [
     "mpc_like_shape",
     "random_qp_data",
 ]
+
+if TYPE_CHECKING:  # cvxpy is imported by the cvxpy backend only (0.5 s of start-up)
+    import cvxpy as cp
 
 Backend = Literal["clarabel", "cvxpy"]
 
@@ -552,16 +554,19 @@ def _finish(
 # Backend (a): cvxpy
 # --------------------------------------------------------------------------------------------
 
-_CVXPY_STATUS: dict[str, str] = {
-    cp.OPTIMAL: "solved",
-    cp.OPTIMAL_INACCURATE: "almost_solved",
-    cp.INFEASIBLE: "infeasible",
-    cp.INFEASIBLE_INACCURATE: "almost_infeasible",
-    cp.UNBOUNDED: "unbounded",
-    cp.UNBOUNDED_INACCURATE: "almost_unbounded",
-    cp.USER_LIMIT: "max_iter",
-    cp.SOLVER_ERROR: "numerical_error",
-}
+def _cvxpy_status() -> dict[str, str]:
+    import cvxpy as cp
+
+    return {
+        cp.OPTIMAL: "solved",
+        cp.OPTIMAL_INACCURATE: "almost_solved",
+        cp.INFEASIBLE: "infeasible",
+        cp.INFEASIBLE_INACCURATE: "almost_infeasible",
+        cp.UNBOUNDED: "unbounded",
+        cp.UNBOUNDED_INACCURATE: "almost_unbounded",
+        cp.USER_LIMIT: "max_iter",
+        cp.SOLVER_ERROR: "numerical_error",
+    }
 
 
 class CvxpyQP:
@@ -579,6 +584,10 @@ class CvxpyQP:
     backend: str = "cvxpy"
 
     def __init__(self, shape: QPShape, settings: QPSettings | None = None) -> None:
+        import cvxpy as cp
+
+        self._cp = cp
+        self._status = _cvxpy_status()
         self.shape = shape
         self.settings = settings if settings is not None else QPSettings()
         n = shape.n_var
@@ -633,12 +642,12 @@ class CvxpyQP:
             self._lb.value = np.asarray(data.lb, dtype=float)[self._lb_idx]
         iterations = 0
         try:
-            self.problem.solve(solver=cp.CLARABEL, **self._solver_opts)
-            status = _CVXPY_STATUS.get(str(self.problem.status), "numerical_error")
+            self.problem.solve(solver=self._cp.CLARABEL, **self._solver_opts)
+            status = self._status.get(str(self.problem.status), "numerical_error")
             stats = self.problem.solver_stats
             if stats is not None and stats.num_iters is not None:
                 iterations = int(stats.num_iters)
-        except cp.error.SolverError:
+        except self._cp.error.SolverError:
             # cvxpy raises when Clarabel fails hard; the contract is to report, not raise
             status = "numerical_error"
         self.n_solves += 1

@@ -79,6 +79,7 @@ import numpy as np
 from gymnasium import spaces
 
 from control.barriers import roll_barrier
+from control.turns import usable_roll_band
 from scenarios.gym_register import register_envs
 from scenarios.runner import make_plant, nominal_params
 from scenarios.spec import (
@@ -288,9 +289,11 @@ class SkiStuntEnv(gym.Env[np.ndarray, np.ndarray]):
         self.dt = float(self.controller_config.dt)
         self.params = nominal_params(plant)
         self.plant = make_plant(self.scenario, plant)
+        # the roll band of a run: the scenario's inside what the plant allows (training wheel)
+        self.roll_band = usable_roll_band(self.controller_config.safety, self.plant.roll_limits())
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
-        steer_max = float(self.controller_config.steer_max)
+        steer_max = float(self.controller_config.steering.steer_max)
         self.action_space = spaces.Box(
             low=np.array([0.0, -steer_max], dtype=np.float32),
             high=np.array([self.config.speed_max, steer_max], dtype=np.float32),
@@ -402,8 +405,8 @@ class SkiStuntEnv(gym.Env[np.ndarray, np.ndarray]):
             "rolled_over": f.rolled_over,
             "collided": f.collided,
             "goal_reached": goal_reached,
-            # the roll barrier of the scenario's band at the true roll (>= 0: inside it)
-            "h_roll": roll_barrier(s.roll, self.controller_config.roll_max, self.params.phi_g),
+            # the roll barrier of the run's band at the true roll (>= 0: inside it)
+            "h_roll": roll_barrier(s.roll, self.roll_band.hi, self.params.phi_g),
         }
         if diverged is not None:
             info["diverged"] = diverged

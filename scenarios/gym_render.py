@@ -21,7 +21,7 @@ import numpy as np
 from twin import names
 from twin.interface import Obstacle, Ramp
 from twin.scene import build_scene_spec, compile_spec
-from twin.snapshot import SnapshotUnavailable, _dress  # frames dressed like snapshot.png
+from twin.snapshot import SnapshotUnavailable, dress  # frames dressed like snapshot.png
 
 
 class RenderUnavailable(SnapshotUnavailable):
@@ -50,7 +50,7 @@ class SceneRenderer:
         elevation_deg: float = -20.0,
     ) -> None:
         spec = build_scene_spec(model_path, obstacles, ramps)
-        _dress(spec)
+        dress(spec)
         self.model = compile_spec(spec)
         self.model.vis.global_.offwidth = max(int(self.model.vis.global_.offwidth), width)
         self.model.vis.global_.offheight = max(int(self.model.vis.global_.offheight), height)

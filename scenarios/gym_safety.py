@@ -102,27 +102,30 @@ class SafetyLimits:
         obstacles: Sequence[tuple[float, float, float]],
         speed_max: float,
         footprint: float = 0.0,
+        roll_max: float | None = None,
     ) -> SafetyLimits:
-        """From the scenario's ControllerConfig (bands, poles, the paper's gains if
-        ``cbf_gains = "paper"``), obstacles as (x, y, R + R_eps) and the footprint [m]."""
-        if cfg.cbf_gains == "paper":
-            roll_gains = obs_gains = HocbfGains.paper(*cfg.paper_gamma)
+        """From the scenario's ControllerConfig (poles, the paper's gains if ``cbf_gains =
+        "paper"``), obstacles as (x, y, R + R_eps), the footprint [m] and the upper roll bound
+        [rad] of the run (default: the config's; a plant's training wheel lowers it)."""
+        b = cfg.barriers
+        if b.cbf_gains == "paper":
+            roll_gains = obs_gains = HocbfGains.paper(*b.paper_gamma)
         else:
-            roll_gains = HocbfGains.from_poles(*cfg.roll_poles)
-            obs_gains = HocbfGains.from_poles(*cfg.obstacle_poles)
+            roll_gains = HocbfGains.from_poles(*b.roll_poles)
+            obs_gains = HocbfGains.from_poles(*b.obstacle_poles)
         ob = np.asarray(obstacles, dtype=float).reshape(-1, 3)
         return SafetyLimits(
             params=params,
-            roll_max=cfg.roll_max,
-            roll_rate_max=cfg.roll_rate_max * (1.0 - cfg.sampled_rate_margin),
+            roll_max=cfg.safety.roll_max if roll_max is None else roll_max,
+            roll_rate_max=cfg.safety.roll_rate_max * (1.0 - b.sampled_rate_margin),
             roll_gains=roll_gains,
-            rate_pole=cfg.roll_rate_pole,
+            rate_pole=b.roll_rate_pole,
             obstacle_gains=obs_gains,
             centers=ob[:, :2].copy(),
             rho=ob[:, 2] + footprint,
-            steer_max=cfg.steer_max,
+            steer_max=cfg.steering.steer_max,
             speed_max=speed_max,
-            min_speed=cfg.min_speed,
+            min_speed=cfg.steering.min_speed,
         )
 
 
@@ -259,6 +262,7 @@ class SafetyFilterWrapper(gym.Wrapper):
             [(o.x, o.y, o.radius + o.buffer) for o in sc.obstacles],
             speed_max=float(base.action_space.high[0]),
             footprint=float(reach()) if reach is not None else 0.0,
+            roll_max=base.roll_band.hi,
         )
         return obs, info
 

@@ -256,8 +256,8 @@ def test_filter_keeps_a_straight_drive_off_the_obstacle() -> None:
 def _limits(obstacles: list[tuple[float, float, float]] = ()) -> SafetyLimits:
     from control.config import ControllerConfig
 
-    return SafetyLimits.from_config(ControllerConfig(roll_max=math.radians(3.5)),
-                                    TruckParams.paper_table1(), obstacles, speed_max=5.0)  # fmt: skip
+    return SafetyLimits.from_config(ControllerConfig(), TruckParams.paper_table1(), obstacles,
+                                    speed_max=5.0, roll_max=math.radians(3.5))  # fmt: skip
 
 
 def _state(

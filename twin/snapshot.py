@@ -43,7 +43,7 @@ def render_truck(
     side), ``distance`` [m] away, ``elevation_deg`` below the horizon, so a truck on its
     right wheels shows its tilt."""
     spec = build_scene_spec(obstacles=obstacles, ramps=ramps)
-    _dress(spec)
+    dress(spec)
     model = compile_spec(spec)
     model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
     model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
@@ -76,7 +76,7 @@ def render_truck(
         renderer.close()
 
 
-def _dress(spec: mujoco.MjSpec) -> None:
+def dress(spec: mujoco.MjSpec) -> None:
     """Picture-only additions: a sun, a chequered ground (1 m squares) and a sky, so the
     tilt and the motion read at a glance (the twin's physics scene has neither)."""
     sun = spec.worldbody.add_light()
