@@ -31,6 +31,21 @@ SLACK_EPS = 1e-6  # a cycle "used slack" when slack_sum exceeds this
 MIN_CURVATURE_SPEED = 0.1  # [m/s] below this |yaw_rate / v| is not a curvature
 ROLL_BOUND_TOL_DEG = 0.5  # roll_max_exceeded tolerates this much [deg] (sampling, slack)
 
+# ``failure_reason`` values, in the order they are tried: the first that applies is the
+# reason. Safety first (what happened to the truck), then a run cut short (its success
+# criteria were never given the chance), then the success criteria themselves.
+FAILURE_REASONS: tuple[str, ...] = (
+    "collision",  # collided
+    "rollover",  # rolled_over
+    "diverged",  # the simulation diverged (the runner's error says so)
+    "interrupted",  # Ctrl-C
+    "error",  # any other error that ended the run
+    "goal-not-reached",  # a goal scenario, goal never within goal.tolerance_m
+    "tracking-error",  # a line scenario, final tracking error above reference.tolerance_m
+    "not-on-two-wheels",  # less than success.min_two_wheel_s on two wheels
+    "no-data",  # no control cycle ran
+)
+
 
 def _col(traj: Mapping[str, Any], name: str) -> np.ndarray | None:
     if name not in traj:
@@ -113,6 +128,60 @@ def _event_kinds(events: Iterable[Any]) -> set[str]:
     return kinds
 
 
+def arrival(
+    spec: ScenarioSpec, t: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[float | None, float | None, float | None]:
+    """(arrival_s, straight_line_s, arrival_ratio) of a goal scenario.
+
+    arrival_s [s]: the time ``t`` of the first row with C2 within ``goal.tolerance_m`` of
+    the goal (the run starts at t = 0), None if never. straight_line_s [s]:
+    |goal - start| / vehicle.speed_mps, the time of a straight drive at the cruise speed.
+    arrival_ratio: arrival_s / straight_line_s (None unless reached, or for a goal on the
+    start). All three None without a goal (line or free references).
+    """
+    if spec.goal is None:
+        return None, None, None
+    g = spec.goal
+    straight_s = math.hypot(g.x - spec.start.x, g.y - spec.start.y) / spec.vehicle.speed_mps
+    inside = np.flatnonzero(np.hypot(x - g.x, y - g.y) <= g.tolerance_m) if t.size else []
+    if len(inside) == 0:
+        return None, straight_s, None
+    arrival_s = float(t[inside[0]])
+    ratio = arrival_s / straight_s if straight_s > 0.0 else None
+    return arrival_s, straight_s, ratio
+
+
+def failure_reason(
+    *,
+    n_cycles: int,
+    collided: bool,
+    rolled_over: bool,
+    interrupted: bool,
+    error: str | None,
+    reached_goal: bool | None,
+    tracked_reference: bool | None,
+    two_wheel_ok: bool,
+    success: bool,
+) -> str | None:
+    """The first of :data:`FAILURE_REASONS` that applies; None for a successful run.
+
+    "diverged" is told from other errors by the runner's message ("... diverged ...")."""
+    if success:
+        return None
+    checks = (
+        ("collision", collided),
+        ("rollover", rolled_over),
+        ("diverged", error is not None and "diverged" in error.lower()),
+        ("interrupted", interrupted),
+        ("error", error is not None),
+        ("goal-not-reached", reached_goal is False),
+        ("tracking-error", tracked_reference is False),
+        ("not-on-two-wheels", not two_wheel_ok),
+        ("no-data", n_cycles == 0),
+    )
+    return next((name for name, applies in checks if applies), "error")
+
+
 def summarize(
     spec: ScenarioSpec,
     trajectory: Mapping[str, Any],
@@ -151,6 +220,9 @@ def summarize(
     filter_active_cycles, max_certified_gap (max |u_yaw_plan - u_yaw_applied| [rad/s]).
     cbf, gp, cbf_gains, roll_max_deg, roll_rate_max_deg_s: settings used.
     interrupted, error.
+    arrival_s, straight_line_s, arrival_ratio: see :func:`arrival` (goal scenarios).
+    failure_reason: None on success, else one of :data:`FAILURE_REASONS` (the first that
+        applies, see :func:`failure_reason`).
     """
     t = np.asarray(trajectory.get("t", np.zeros(0)), dtype=float)
     n = t.size
@@ -238,6 +310,18 @@ def summarize(
     filt = _bool_col(trajectory, "filter_active", n)
 
     first_two = float(t[np.argmax(two)]) if two.any() else None
+    arrival_s, straight_s, arrival_ratio = arrival(spec, t, x, y)
+    reason = failure_reason(
+        n_cycles=n,
+        collided=collided,
+        rolled_over=rolled_over,
+        interrupted=interrupted,
+        error=error,
+        reached_goal=reached_goal,
+        tracked_reference=None if free else tracked,
+        two_wheel_ok=two_wheel_ok,
+        success=success,
+    )
     cbf_gains = spec.controller.get("cbf_gains", ControllerConfig.cbf_gains)
 
     return {
@@ -253,6 +337,10 @@ def summarize(
         "rolled_over": rolled_over,
         "interrupted": bool(interrupted),
         "error": error,
+        "failure_reason": reason,
+        "arrival_s": arrival_s,
+        "straight_line_s": straight_s,
+        "arrival_ratio": arrival_ratio,
         "min_clearance_m": _fmin(clearance),
         "min_h": min_h,
         "min_h_geometric": _fmin(h_geo),
