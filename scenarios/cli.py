@@ -5,10 +5,13 @@ Subcommands::
     skistunt list
     skistunt run SCENARIO|FILE.toml [--plant analytic|twin] [--set KEY=VALUE ...]
                  [--seed N] [--out DIR] [--rerun save|spawn|off] [--no-cbf]
-                 [--no-gp | --gp FILE] [--quiet]
-    skistunt sweep SCENARIO|FILE.toml [--horizons 1,5,10,15] [--speeds 2,3,4,5]
-                 [--seeds N] [--seed BASE] [--plant ...] [--out DIR] [--set ...] [--jobs N]
-                 [--no-cbf] [--no-gp | --gp FILE] [--rerun ...] [--no-plots] [--quiet]
+                 [--no-gp | --gp FILE] [--no-plots] [--quiet]
+    skistunt sweep SCENARIO|FILE.toml|DIR [--horizons 1,5,10,15] [--speeds 2,3,4,5]
+                 [--grid KEY=V1,V2,... ...] [--seeds N] [--seed BASE] [--plant ...]
+                 [--out DIR] [--resume] [--set ...] [--jobs N]
+                 [--cluster local|tcp://HOST:PORT] [--no-cbf] [--no-gp | --gp FILE]
+                 [--rerun ...] [--no-plots] [--quiet]
+    skistunt scenes random [--plant analytic|twin] [--n N] [--seed S] [--out DIR]
     skistunt bench [--json] [--cycles N]                  (scenarios.bench.main(args))
     skistunt collect|train|evaluate [ARGS ...]            (scenarios.learning_cli.<cmd>(argv))
 
@@ -31,8 +34,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from scenarios.limits import MAX_HORIZON, check_run_limits
 from scenarios.recording import has_display
-from scenarios.spec import ScenarioError, load_scenario
+from scenarios.spec import ScenarioError, ScenarioSpec, load_scenario
 
 PROG = "skistunt"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -53,9 +57,14 @@ class _Parser(argparse.ArgumentParser):
 def _bad_input_types() -> tuple[type[BaseException], ...]:
     """Exception types that mean bad input. Only these (and not any ValueError) become
     exit 2: a ValueError from a bug should show its traceback."""
+    from scenarios.cluster import ClusterError
+    from scenarios.workers import WorkerMismatch
+
     types: list[type[BaseException]] = [
         ScenarioError,
         UsageError,
+        ClusterError,
+        WorkerMismatch,
         FileNotFoundError,
         IsADirectoryError,
         NotADirectoryError,
@@ -94,6 +103,21 @@ def _lazy(module: str, what: str) -> Any:
 # --------------------------------------------------------------------------- parser
 
 
+def _count(minimum: int) -> Any:
+    """argparse type: an integer >= ``minimum`` (a bad one is a one-line usage error)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
 def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
     p.add_argument(
         "--plant",
@@ -122,6 +146,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
     gp = p.add_mutually_exclusive_group()
     gp.add_argument("--no-gp", action="store_true", help="nominal model only, no GP residual")
     gp.add_argument("--gp", type=Path, default=None, metavar="FILE", help="GP model file to use")
+    p.add_argument("--no-plots", action="store_true", help="no PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
@@ -133,22 +158,52 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="run one scenario")
     run.add_argument("scenario", help="built-in scenario name or path to a .toml file")
-    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--seed", type=_count(0), default=0, help="random seed, >= 0 (default 0)")
     _add_run_options(run, sweep=False)
 
-    sw = sub.add_parser("sweep", help="sweep horizons, speeds and seeds (Table II)")
-    sw.add_argument("scenario", help="built-in scenario name or path to a .toml file")
+    sw = sub.add_parser("sweep", help="sweep scenes, grids and seeds (Table II, Monte Carlo)")
+    sw.add_argument(
+        "scenario", help="built-in scenario name, a .toml file, or a folder of .toml files"
+    )
     sw.add_argument("--horizons", default=None, metavar="H,...", help="e.g. 1,5,10,15")
     sw.add_argument("--speeds", default=None, metavar="V,...", help="speeds [m/s], e.g. 2,3,4,5")
-    sw.add_argument("--seeds", type=int, default=1, metavar="N", help="Monte-Carlo seeds per case")
-    sw.add_argument("--seed", type=int, default=0, metavar="BASE", help="first seed (default 0)")
-    sw.add_argument("--jobs", type=int, default=1, metavar="N", help="parallel worker processes")
-    sw.add_argument("--no-plots", action="store_true", help="skip the overlay plots")
+    sw.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a grid axis over any --set key (repeatable: the cross product)",
+    )
+    sw.add_argument(
+        "--seeds", type=_count(1), default=1, metavar="N", help="Monte-Carlo seeds per case"
+    )
+    sw.add_argument(
+        "--seed", type=_count(0), default=0, metavar="BASE", help="first seed, >= 0 (default 0)"
+    )
+    sw.add_argument(
+        "--jobs", type=_count(1), default=1, metavar="N", help="parallel worker processes"
+    )
+    sw.add_argument(
+        "--cluster",
+        default=None,
+        metavar="local|tcp://HOST:PORT",
+        help="run on Dask (the [cluster] extra): a LocalCluster of --jobs workers, or a "
+        "running scheduler (default: $SKISTUNT_CLUSTER, else the local process pool)",
+    )
+    sw.add_argument("--resume", action="store_true", help="keep the complete runs already in --out")
     _add_run_options(sw, sweep=True)
+
+    scenes = sub.add_parser("scenes", help="write scenario files")
+    scenes_sub = scenes.add_subparsers(dest="scenes_command", required=True, parser_class=_Parser)
+    rnd = scenes_sub.add_parser("random", help="random goal scenes by stated rules")
+    rnd.add_argument("--plant", choices=("analytic", "twin"), default="analytic")
+    rnd.add_argument("--n", type=_count(1), default=10, metavar="N", help="number of scenes")
+    rnd.add_argument("--seed", type=_count(0), default=0, metavar="S", help="generator seed")
+    rnd.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder")
 
     bench = sub.add_parser("bench", help="time the controller per control cycle")
     bench.add_argument("--json", action="store_true", help="machine-readable output")
-    bench.add_argument("--cycles", type=int, default=None, metavar="N", help="cycles to time")
+    bench.add_argument("--cycles", type=_count(1), default=None, metavar="N", help="cycles to time")
     bench.add_argument("--horizons", default=None, metavar="H,...", help="e.g. 1,5,10,15")
 
     for name, text in (
@@ -246,9 +301,22 @@ def format_summary(summary: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _check_out(path: Path | None) -> None:
+    if path is not None and path.exists() and not path.is_dir():
+        raise UsageError(f"--out {path}: exists and is not a folder")
+
+
+def _load(name_or_path: str | Path, args: argparse.Namespace) -> ScenarioSpec:
+    """A scenario with the command line's --set and --plant, within the run limits."""
+    spec = load_scenario(name_or_path, _overrides(args))
+    check_run_limits(spec)
+    return spec
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    spec = load_scenario(args.scenario, _overrides(args))
+    spec = _load(args.scenario, args)
     _check_gp(args)
+    _check_out(args.out)
     runner = _lazy("scenarios.runner", "the scenario runner")
     out_dir = args.out or default_out_dir(spec.name, spec.plant, args.seed)
     options = runner.RunOptions(
@@ -260,6 +328,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         use_gp=not args.no_gp,
         gp_path=args.gp,
         progress=not args.quiet,
+        plots=not args.no_plots,
     )
     try:
         record = runner.run_scenario(spec, options)
@@ -303,6 +372,15 @@ def parse_number_list(text: str | None, kind: type, flag: str) -> list[Any] | No
     return values
 
 
+def parse_horizons(text: str | None) -> list[int] | None:
+    """:func:`parse_number_list` of MPC horizons, each in [1, MAX_HORIZON]."""
+    horizons = parse_number_list(text, int, "--horizons")
+    bad = [h for h in horizons or () if not 1 <= h <= MAX_HORIZON]
+    if bad:
+        raise UsageError(f"--horizons: every horizon must be in [1, {MAX_HORIZON}], got {bad[0]}")
+    return horizons
+
+
 def parse_speeds(text: str | None, flag: str = "--speeds") -> list[float] | None:
     """:func:`parse_number_list` of speeds [m/s], each finite and > 0."""
     speeds = parse_number_list(text, float, flag)
@@ -312,45 +390,91 @@ def parse_speeds(text: str | None, flag: str = "--speeds") -> list[float] | None
     return speeds
 
 
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from scenarios.sweep import sweep
+def _scenes(args: argparse.Namespace) -> tuple[list[tuple[str, ScenarioSpec]], bool, str]:
+    """(label, spec) of every scene of the sweep, whether it is a folder, and its name."""
+    folder = Path(args.scenario)
+    if not folder.is_dir():
+        spec = _load(args.scenario, args)
+        return [(spec.name, spec)], False, spec.name
+    files = sorted(folder.glob("*.toml"))
+    if not files:
+        raise UsageError(f"{folder}: no .toml scenario files in this folder")
+    return [(f.stem, _load(f, args)) for f in files], True, folder.resolve().name
 
-    spec = load_scenario(args.scenario, _overrides(args))
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from scenarios.cluster import require_distributed, resolve_address
+    from scenarios.sweep import build_cases, grid_axes, parse_grid, run_sweep
+    from scenarios.workers import RunSettings
+
+    cluster = resolve_address(args.cluster)
+    if cluster is not None:
+        require_distributed()
+    scenes, folder, name = _scenes(args)
     _check_gp(args)
+    _check_out(args.out)
+    if args.resume and args.out is None:
+        raise UsageError("--resume needs --out DIR, the sweep folder to complete")
     horizons = parse_number_list(args.horizons, int, "--horizons")
     speeds = parse_speeds(args.speeds)
-    if horizons and min(horizons) < 1:
-        raise UsageError(f"--horizons: every horizon must be >= 1, got {min(horizons)}")
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
-    if args.jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
-    out_dir = args.out or default_out_dir(spec.name, spec.plant, args.seed, kind="sweep")
+    if horizons and not all(1 <= h <= MAX_HORIZON for h in horizons):
+        bad = next(h for h in horizons if not 1 <= h <= MAX_HORIZON)
+        raise UsageError(f"--horizons: every horizon must be in [1, {MAX_HORIZON}], got {bad}")
+    axes = grid_axes(horizons, speeds, [parse_grid(g) for g in args.grid])
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    plant = args.plant if folder else scenes[0][1].plant
+    cases = build_cases(scenes, axes, seeds, folder=folder, plant=plant)
+    settings = RunSettings(
+        plant=plant,
+        use_cbf=not args.no_cbf,
+        use_gp=not args.no_gp,
+        gp_path=args.gp,
+        plots=not args.no_plots,
+    )
+    out_dir = args.out or default_out_dir(name, plant or "mixed", args.seed, kind="sweep")
     try:
-        result = sweep(
-            spec,
-            horizons=horizons,
-            speeds=speeds,
-            seeds=list(range(args.seed, args.seed + args.seeds)),
-            plant=spec.plant,
-            out_dir=out_dir,
+        result = run_sweep(
+            cases,
+            out_dir,
+            settings,
             jobs=args.jobs,
-            use_cbf=not args.no_cbf,
-            use_gp=not args.no_gp,
-            gp_path=args.gp,
-            rerun=args.rerun,
+            cluster=cluster,
+            resume=args.resume,
             progress=not args.quiet,
-            plots=not args.no_plots,
+            overlay_plots=not args.no_plots,
+            rerun=args.rerun,
+            title=name,
+            compare_paper=not folder and name == "paper-a",
         )
     except KeyboardInterrupt:
-        print(f"{PROG}: interrupted; partial sweep table in {out_dir}", file=sys.stderr)
+        print(
+            f"{PROG}: interrupted; partial sweep table in {out_dir} "
+            f"(complete it with --resume --out {out_dir})",
+            file=sys.stderr,
+        )
         return EXIT_INTERRUPTED
     print(result.markdown, end="")
     print(f"results: {result.md_path.parent} (sweep.md, sweep.csv, sweep.json)")
+    if result.recording is not None:
+        print(f"recording: {result.recording}  (open with: rerun {result.recording})")
+    print(result.throughput_line())
     return EXIT_OK if result.all_succeeded else EXIT_FAILED
 
 
+def _cmd_scenes(args: argparse.Namespace) -> int:
+    from scenarios.scenes import write_random_scenes
+
+    out = args.out or Path(f"scenes-{args.plant}-s{args.seed}")
+    paths = write_random_scenes(out, args.plant, args.n, args.seed)
+    print(
+        f"wrote {len(paths)} {args.plant} scenes to {out} ({paths[0].name} .. {paths[-1].name}); "
+        f"run them with: {PROG} sweep {out}"
+    )
+    return EXIT_OK
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
+    parse_horizons(args.horizons)
     bench = _lazy("scenarios.bench", "the benchmark")
     return int(bench.main(args))
 
@@ -368,6 +492,7 @@ COMMANDS = {
     "list": _cmd_list,
     "run": _cmd_run,
     "sweep": _cmd_sweep,
+    "scenes": _cmd_scenes,
     "bench": _cmd_bench,
     "collect": _cmd_learning,
     "train": _cmd_learning,

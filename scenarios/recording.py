@@ -644,3 +644,137 @@ def _finite(col: Any) -> np.ndarray:
         return np.zeros(0)
     a = np.asarray(col, dtype=float)
     return a[np.isfinite(a)]
+
+
+# --------------------------------------------------------------------------- a sweep
+
+SWEEP_RECORDING = "sweep.rrd"
+SWEEP_ROOT = "runs"
+# per run: (entity under runs/<run>/, trajectory column, scale, view) of its time series
+SWEEP_SERIES: tuple[tuple[str, str, float, str], ...] = (
+    ("roll", "roll", DEG, "roll [deg]"),
+    ("h_obs", "h_obs_min", 1.0, "obstacle barrier, smallest [m^2]"),
+    ("h_roll", "h_roll", 1.0, "roll barrier"),
+    ("h_roll_rate", "h_roll_rate", 1.0, "roll-rate barrier"),
+)
+
+
+def sweep_entity(run: str, *parts: str) -> str:
+    """``/runs/<run>/<parts>``: one subtree per run; the run's name is its case folder
+    with ``/`` as ``.`` (``scene-000.H5-v3-s1``), escaped where Rerun needs it."""
+    import rerun as rr
+
+    return str(rr.new_entity_path([SWEEP_ROOT, run.replace("/", "."), *parts]))
+
+
+def sweep_blueprint(runs: Sequence[str]) -> Any:
+    """The paths of all runs in one 3D view, beside their roll, obstacle barrier and roll
+    barriers overlaid, one plot each (Rerun's queries have no mid-path wildcard, so the
+    plots list every run's series)."""
+    import rerun.blueprint as rrb
+
+    plots = [
+        rrb.TimeSeriesView(
+            origin="/", contents=[f"+ {sweep_entity(r, entity)}" for r in runs], name=name
+        )
+        for entity, _, _, name in SWEEP_SERIES
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin=f"/{SWEEP_ROOT}", name="paths of all runs"),
+            rrb.Vertical(*plots),
+            column_shares=[1, 1],
+        ),
+        collapse_panels=True,
+    )
+
+
+def write_sweep_recording(
+    path: str | Path, runs: Sequence[tuple[str, ScenarioSpec, Path]]
+) -> Path | None:
+    """One recording of a sweep: for each (case name, scenario, run folder) with a
+    trajectory, under ``/runs/<run>/``: ``path`` (C2's path, one colour per run, static),
+    ``scene/obstacles`` and ``scene/goal`` (static), the series of SWEEP_SERIES on the
+    ``sim_time`` timeline, and ``status`` (AnyValues: scene, seed, success,
+    failure_reason). Written to a temporary file and renamed; never raises for a Rerun
+    problem (one line on stderr, None)."""
+    import rerun as rr
+
+    from scenarios.results import SUMMARY, TRAJECTORY_NPZ, read_summary, read_trajectory
+
+    path = Path(path)
+    present = [(n, s, f) for n, s, f in runs if (f / TRAJECTORY_NPZ).is_file()]
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        rec = rr.RecordingStream(APP_ID, recording_id=uuid.uuid4())
+        rec.save(tmp, default_blueprint=sweep_blueprint([n for n, _, _ in present]))
+        rec.send_recording_name(f"sweep of {len(present)} runs")
+        try:
+            for i, (name, spec, folder) in enumerate(present):
+                tr = read_trajectory(folder / TRAJECTORY_NPZ)
+                summary = read_summary(folder / SUMMARY) if (folder / SUMMARY).is_file() else {}
+                _log_sweep_run(rr, rec, name, spec, tr, summary, _palette(i))
+        finally:
+            rec.flush()
+            rec.disconnect()
+        os.replace(tmp, path)
+        fsync_dir(path.parent)
+    except Exception as exc:
+        print(f"rerun: sweep recording not written: {' '.join(str(exc).split())}", file=sys.stderr)
+        tmp.unlink(missing_ok=True)
+        return None
+    return path
+
+
+def _log_sweep_run(
+    rr: Any,
+    rec: Any,
+    name: str,
+    spec: ScenarioSpec,
+    tr: Mapping[str, np.ndarray],
+    summary: Mapping[str, Any],
+    color: tuple[int, int, int],
+) -> None:
+    if spec.obstacles:
+        rec.log(
+            sweep_entity(name, "scene", "obstacles"),
+            rr.Cylinders3D(
+                lengths=[OBSTACLE_HEIGHT] * len(spec.obstacles),
+                radii=[o.radius for o in spec.obstacles],
+                centers=[[o.x, o.y, OBSTACLE_HEIGHT / 2] for o in spec.obstacles],
+                colors=[(180, 75, 75, 120)],
+            ),
+            static=True,
+        )
+    if spec.goal is not None:
+        rec.log(
+            sweep_entity(name, "scene", "goal"),
+            rr.Points3D([[spec.goal.x, spec.goal.y, 0.05]], radii=[0.1], colors=[(30, 160, 30)]),
+            static=True,
+        )
+    if "x" in tr and len(tr["x"]) > 1:
+        pts = np.c_[tr["x"], tr["y"], np.full(len(tr["x"]), 0.03)]
+        rec.log(sweep_entity(name, "path"), rr.LineStrips3D([pts], colors=[color], radii=[0.03]),
+                static=True)  # fmt: skip
+    if "t" in tr and len(tr["t"]):
+        times = [rr.TimeColumn(TIMELINE, duration=np.asarray(tr["t"], dtype=float))]
+        for entity, column, scale, _ in SWEEP_SERIES:
+            if column not in tr:
+                continue
+            vals = np.asarray(tr[column], dtype=float) * scale
+            vals = np.where(np.isfinite(vals), vals, np.nan)
+            if np.all(np.isnan(vals)):
+                continue
+            ent = sweep_entity(name, entity)
+            rec.log(ent, rr.SeriesLines(names=name, colors=[color]), static=True)
+            rec.send_columns(ent, indexes=times, columns=rr.Scalars.columns(scalars=vals))
+    rec.log(
+        sweep_entity(name, "status"),
+        rr.AnyValues(
+            scene=str(summary.get("scenario", spec.name)),
+            seed=int(summary.get("seed") or 0),
+            success=bool(summary.get("success")),
+            failure_reason=str(summary.get("failure_reason") or "none"),
+        ),
+        static=True,
+    )

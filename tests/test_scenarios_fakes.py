@@ -28,6 +28,7 @@ class RunOptions:
     use_gp: bool
     gp_path: Path | None
     progress: bool
+    plots: bool = True
 
 
 @dataclass(frozen=True)

@@ -56,7 +56,7 @@ def test_sweep_speeds_and_seeds_monte_carlo(tmp_path: Path, fake_runner) -> None
     assert {s.vehicle.speed_mps for s, _ in fake_runner.calls} == {2.0, 5.0}
     assert {o.seed for _, o in fake_runner.calls} == {0, 1, 2}
     md = res.markdown
-    assert "success rate" in md and "100%" in md and "paper \\|roll" not in md
+    assert "| 3/3 |" in md and "paper \\|roll" not in md
 
 
 def test_sweep_records_failed_runs_and_aborts_on_bad_input(tmp_path: Path) -> None:
