@@ -300,6 +300,13 @@ def lost_result(case: Case, settings: RunSettings, what: str, exc: BaseException
     return CaseResult(case.key, error_summary(case, settings, message, 0.0), complete=False)
 
 
+@functools.lru_cache(maxsize=16)
+def _own_fingerprint(plant: str, settings: RunSettings) -> dict[str, Any]:
+    """This process's fingerprint, once per (plant, settings): hashing a GP file per task
+    would cost ~20 ms a run."""
+    return fingerprint([plant], settings)
+
+
 def run_case(
     case: Case,
     settings: RunSettings,
@@ -313,7 +320,7 @@ def run_case(
     input raises; any other exception of the run becomes a summary with ``error``."""
     plant = settings.plant or case.spec.plant
     if expected is not None:
-        why = mismatch(expected, fingerprint([plant], settings))
+        why = mismatch(expected, _own_fingerprint(plant, settings))
         if why:
             raise WorkerMismatch(f"worker {socket.gethostname()}: {why}")
     t0 = time.perf_counter()

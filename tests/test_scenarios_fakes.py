@@ -130,3 +130,32 @@ def fake_run_fn(spec: ScenarioSpec, options: dict[str, Any]) -> dict[str, Any]:
     """Top-level (picklable) run function for parallel sweep tests."""
     rec = make_runner().run_scenario(spec, RunOptions(**options))
     return rec.summary
+
+
+def truncating_run_fn(spec: ScenarioSpec, options: dict[str, Any]) -> dict[str, Any]:
+    """Like fake_run_fn, but odd seeds stop half-way (goal not reached): a sweep with
+    failures. Top level (picklable)."""
+    tr = fake_trajectory(spec)
+    if options["seed"] % 2:
+        tr = {k: v[: len(v) // 2] for k, v in tr.items()}
+    summary = metrics.summarize(
+        spec, tr, [], plant=options["plant"], seed=options["seed"], cbf=options["use_cbf"],
+        gp=options["use_gp"], wall_s=0.01,
+    )  # fmt: skip
+    results.write_run(options["out_dir"], summary, tr, [], spec_to_toml(spec))
+    return summary
+
+
+CRASH_MARKER_ENV = "SKISTUNT_TEST_CRASH_DIR"
+
+
+def crash_once_run_fn(spec: ScenarioSpec, options: dict[str, Any]) -> dict[str, Any]:
+    """fake_run_fn, but the first attempt at seed 1 kills its worker process (a marker file
+    in $SKISTUNT_TEST_CRASH_DIR remembers it across processes)."""
+    import os
+
+    marker = Path(os.environ[CRASH_MARKER_ENV]) / f"seed-{options['seed']}"
+    if options["seed"] == 1 and not marker.exists():
+        marker.write_text("crashed once\n")
+        os._exit(3)
+    return fake_run_fn(spec, options)
