@@ -3,14 +3,30 @@
 from __future__ import annotations
 
 import itertools
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pytest
 
+import scenarios
 from scenarios.runner import RunOptions, run_scenario
 from scenarios.spec import load_scenario
+
+
+@pytest.fixture
+def fake_runner(monkeypatch: pytest.MonkeyPatch) -> Any:
+    """``scenarios.runner`` replaced by the straight-line stand-in of test_scenarios_fakes
+    (no plant, no controller); ``.calls`` lists every (spec, options) it ran."""
+    try:
+        import test_scenarios_fakes as fakes
+    except ImportError:  # pragma: no cover
+        from tests import test_scenarios_fakes as fakes
+    mod = fakes.make_runner()
+    monkeypatch.setitem(sys.modules, "scenarios.runner", mod)
+    monkeypatch.setattr(scenarios, "runner", mod, raising=False)
+    return mod
 
 
 @pytest.fixture

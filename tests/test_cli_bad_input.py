@@ -8,23 +8,8 @@ from pathlib import Path
 
 import pytest
 
-import scenarios
 from scenarios.cli import main
 from scenarios.limits import MAX_HORIZON
-
-try:
-    import test_scenarios_fakes as fakes
-except ImportError:  # pragma: no cover
-    from tests import test_scenarios_fakes as fakes
-
-
-@pytest.fixture
-def fake_runner(monkeypatch: pytest.MonkeyPatch):
-    mod = fakes.make_runner()
-    monkeypatch.setitem(sys.modules, "scenarios.runner", mod)
-    monkeypatch.setattr(scenarios, "runner", mod, raising=False)
-    return mod
-
 
 BAD = [
     ["run", "twin-obstacle", "--seed", "-5"],

@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-import scenarios
 from scenarios.cli import main
 from scenarios.scenes import write_random_scenes
 from scenarios.spec import load_scenario
@@ -28,14 +26,6 @@ try:
     import test_scenarios_fakes as fakes
 except ImportError:  # pragma: no cover
     from tests import test_scenarios_fakes as fakes
-
-
-@pytest.fixture
-def fake_runner(monkeypatch: pytest.MonkeyPatch):
-    mod = fakes.make_runner()
-    monkeypatch.setitem(sys.modules, "scenarios.runner", mod)
-    monkeypatch.setattr(scenarios, "runner", mod, raising=False)
-    return mod
 
 
 def rows(path: Path) -> list[dict[str, str]]:
