@@ -404,8 +404,9 @@ def run_sweep(
             stream = dask_results(todo, settings, cluster, jobs=jobs, run_fn=run_fn)
         for res in stream:
             if res.complete:
-                store_result(out, res, ids[res.key])
-            row = {**res.summary, "host": res.host, "case": res.key, "worker_s": res.worker_s}
+                row = store_result(out, res, ids[res.key])  # as --resume will read it
+            else:
+                row = {**res.summary, "host": res.host, "case": res.key, "worker_s": res.worker_s}
             rows[res.key] = {**_normal(row), "_new": True}
             if bar is not None:
                 bar.update(1)

@@ -94,11 +94,13 @@ class Case:
     def case_id(self, settings: RunSettings, version: str) -> str:
         """Hash of everything that decides this run's result: the resolved scenario, the
         seed and settings, and the project's version (a resumed sweep reruns a case
-        whose record came from other code or options)."""
+        whose record came from other code or options). Plots are left out: they change
+        no result."""
         from scenarios.spec import spec_to_toml
 
         opts = self.options(settings, Path("."))
-        opts.pop("out_dir")
+        for key in ("out_dir", "plots"):
+            opts.pop(key)
         text = "\n".join([spec_to_toml(self.spec), repr(sorted(opts.items())), version])
         return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
 
@@ -349,10 +351,11 @@ def run_case(
     )
 
 
-def store_result(out: Path, result: CaseResult, case_id: str) -> Path:
+def store_result(out: Path, result: CaseResult, case_id: str) -> dict[str, Any]:
     """Write a case's files into ``out/<key>`` (driver side): the old summary.json goes
     first, so that a half-written folder never looks complete; the new one last, with the
-    host and the case id that ``--resume`` checks."""
+    host, the worker's time and the case id that ``--resume`` checks. Returns that
+    summary."""
     folder = out / result.key
     folder.mkdir(parents=True, exist_ok=True)
     (folder / results.SUMMARY).unlink(missing_ok=True)
@@ -362,4 +365,4 @@ def store_result(out: Path, result: CaseResult, case_id: str) -> Path:
     summary["worker_s"] = result.worker_s
     summary["out_dir"] = str(folder)
     results.write_summary(folder / results.SUMMARY, summary)
-    return folder
+    return summary
