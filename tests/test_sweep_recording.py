@@ -14,8 +14,10 @@ from scenarios.sweep import build_cases, grid_axes, run_sweep
 
 try:
     import test_scenarios_fakes as fakes
+    from test_recording import rerun_verify
 except ImportError:  # pragma: no cover
     from tests import test_scenarios_fakes as fakes
+    from tests.test_recording import rerun_verify
 
 
 def entity_tree(path: Path) -> dict[str, set[str]]:
@@ -45,6 +47,7 @@ def test_sweep_recording_holds_one_entity_tree_per_run(tmp_path: Path) -> None:
         assert ("scene/obstacles" in entities) == has_obstacles
         assert ("h_obs" in entities) == has_obstacles
     assert len(RrdReader(res.recording).blueprints()) >= 1
+    rerun_verify(res.recording)  # the viewer's own loader accepts it
     # the runs themselves record nothing of their own in a sweep
     assert not list((tmp_path / "out").rglob("recording.rrd"))
 
