@@ -138,7 +138,9 @@ def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
         "--rerun",
         choices=("save", "spawn", "off"),
         default="off" if sweep or os.environ.get("RERUN") == "off" else "save",
-        help="Rerun recording: save recording.rrd, spawn a viewer, or off",
+        help="Rerun recording: save "
+        + ("sweep.rrd (every run in one file)" if sweep else "recording.rrd")
+        + ", spawn a viewer, or off",
     )
     p.add_argument(
         "--no-cbf", action="store_true", help="turn off every barrier (obstacle and roll)"
