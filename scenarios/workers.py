@@ -231,13 +231,14 @@ def _cached_residuals() -> None:
     cache: dict[tuple[Any, ...], Any] = {}
 
     def residual_for_plant(plant: str, gp_path: Path | None, variance: str | None = None) -> Any:
-        path = Path(gp_path) if gp_path is not None else None
+        # the file as it is now (a default GP refitted or a file replaced is a new entry)
+        path = Path(gp_path) if gp_path is not None else gp_adapter.default_gp_path(plant)
         try:
-            st = os.stat(path) if path is not None else None
-            stamp = None if st is None else (st.st_mtime_ns, st.st_size)
+            st = os.stat(path)
+            stamp = (st.st_mtime_ns, st.st_size)
         except OSError:
-            stamp = None  # the original reports the missing file
-        key = (plant, str(path), stamp, variance)
+            stamp = None  # not there yet: the analytic default is fitted at first use
+        key = (plant, str(gp_path), str(path), stamp, variance)
         if key not in cache:
             cache[key] = original(plant, gp_path, variance)
         return cache[key]
