@@ -263,10 +263,13 @@ def warm_up(plants: Iterable[str], settings: RunSettings) -> float:
     if settings.use_gp and load is not None:
         _cached_residuals()
         for plant, _, _ in todo:
-            opts = runner.RunOptions(
-                plant=plant, seed=0, out_dir=Path("."), use_gp=True, gp_path=settings.gp_path
-            )
-            load(plant, opts)
+            # best effort: if the runner's way of loading changed, its runs load the GP
+            # themselves (and say so if the file is bad), so nothing is lost but time
+            with contextlib.suppress(Exception):
+                opts = runner.RunOptions(
+                    plant=plant, seed=0, out_dir=Path("."), use_gp=True, gp_path=settings.gp_path
+                )
+                load(plant, opts)
     _WARM.update(todo)
     return time.perf_counter() - t0
 
