@@ -261,10 +261,11 @@ def warm_up(plants: Iterable[str], settings: RunSettings) -> float:
     runner = importlib.import_module("scenarios.runner")
     load = getattr(runner, "load_residual", None)  # a stand-in runner (tests) has none
     if settings.use_gp and load is not None:
-        _cached_residuals()
+        # best effort: if the runner's or the adapter's way of loading changed, the runs
+        # load the GP themselves (and say so if the file is bad): only time is lost
+        with contextlib.suppress(Exception):
+            _cached_residuals()
         for plant, _, _ in todo:
-            # best effort: if the runner's way of loading changed, its runs load the GP
-            # themselves (and say so if the file is bad), so nothing is lost but time
             with contextlib.suppress(Exception):
                 opts = runner.RunOptions(
                     plant=plant, seed=0, out_dir=Path("."), use_gp=True, gp_path=settings.gp_path
