@@ -24,10 +24,3 @@ def check_run_limits(spec: ScenarioSpec) -> None:
             f"{where}: controller.horizon must be <= {MAX_HORIZON} (1 s ahead at 20 ms; "
             f"the cycle grows with H), got {spec.horizon}"
         )
-
-
-def check_seed(seed: int, flag: str = "--seed") -> int:
-    """A seed must be >= 0 (numpy's generators take no negative seed)."""
-    if seed < 0:
-        raise ScenarioError(f"{flag} must be >= 0, got {seed}")
-    return seed
