@@ -44,6 +44,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import contextlib
 import csv
+import dataclasses
 import io
 import itertools
 import json
@@ -431,13 +432,7 @@ def run_sweep(
     )
     plots = _overlay_plots(cases, out) if overlay_plots else []
     recording = _sweep_recording(cases, out, rerun)
-    return _replace(result, plots=plots, recording=recording)
-
-
-def _replace(result: SweepResult, **changes: Any) -> SweepResult:
-    import dataclasses
-
-    return dataclasses.replace(result, **changes)
+    return dataclasses.replace(result, plots=plots, recording=recording)
 
 
 def _progress_bar(total: int, done: int, on: bool) -> Any:
