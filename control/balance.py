@@ -87,7 +87,7 @@ class Balance:
         bc = cfg.balance
         speed = max(obs.speed, cfg.steering.min_speed)
         u_plan = float(plan[0, 1])
-        roll_e, iterations = self._bem(obs, u_plan, planned_steer)
+        roll_e, iterations = self._bem(obs, u_plan, planned_steer, learned=phase == "balance")
         if phase == "balance":
             if bc.bem_yaw_ki > 0:
                 st = self._yaw_integral(st, obs, roll_e, u_yaw_last_plan, band, speed)
@@ -164,11 +164,13 @@ class Balance:
             return replace(st, bem_yaw_corr=min(max(st.bem_yaw_corr + step, -lim), lim))
         return st
 
-    def _bem(self, obs: TruckState, u_yaw: float, steer: float) -> tuple[float, int]:
-        """The BEM roll [rad] for the planned yaw rate, and the iterations it took."""
+    def _bem(self, obs: TruckState, u_yaw: float, steer: float, learned: bool = True) -> tuple[float, int]:
+        """The BEM roll [rad] for the planned yaw rate, and the iterations it took; with the
+        GP's term only when ``learned`` (on two wheels, where its data are)."""
         bc = self.cfg.balance
         speed = max(obs.speed, self.cfg.steering.min_speed)
-        res = None if isinstance(self.residual, ZeroResidual) else self._roll_residual(obs, steer, balance_roll_closed_form(self.p, speed, u_yaw))
+        use = learned and not isinstance(self.residual, ZeroResidual)
+        res = self._roll_residual(obs, steer, balance_roll_closed_form(self.p, speed, u_yaw)) if use else None
         if bc.bem_method == "gradient":
             kw = {"alpha": bc.bem_alpha, "eps": bc.bem_eps}
             r = bem_gradient(self.p, speed, u_yaw, res, **kw) if res else bem_gradient(self.p, speed, u_yaw, **kw)

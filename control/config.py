@@ -123,7 +123,7 @@ class PlannerConfig:
     follow_bandwidth: float = param(1.0, "1/s", "path following: natural frequency of the lateral error", gt=0.0)
     follow_damping: float = param(0.9, "", "path following: damping ratio", gt=0.0)
     follow_preview_s: float = param(0.6, "s", "curvature and speed are read this far ahead on the plan: the truck's turn follows a commanded curvature about that late (the roll law's ramp lag kd/kp = 0.34 s, plus the MPC's plan-rate limit and the lean's non-minimum-phase start)", ge=0.0)
-    turn_fraction: float = param(0.7, "", "plans use this fraction of the turn set's lateral acceleration: the rest is the follower's, and at the band's edge the roll stays short of it (the twin holds ~3.2 of 3.5 deg)", gt=0.0, le=1.0)
+    roll_margin: float = param(math.radians(0.5), "rad", "plans lean this much less than the band's edges: the roll tracks its target within it (the twin holds ~3.2 of 3.5 deg), and the follower keeps the rest to correct with", ge=0.0)
 
 
 @dataclass(frozen=True)

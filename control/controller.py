@@ -50,6 +50,7 @@ class Diagnostics:
     """One control cycle, for telemetry. Angles in radians, times in ms."""
 
     phase: Phase
+    u_nom: tuple[float, float]  # guidance's nominal [u_v, u_yaw] at step 0
     u_plan: tuple[float, float]  # MPC-certified [u_v, u_yaw] at step 0
     u_yaw_roll_law: float  # roll law output before the filter [rad/s]
     u_yaw_applied: float  # after the roll-barrier filter [rad/s]
@@ -134,14 +135,19 @@ class SkiStuntController:
         t0 = time.perf_counter()
         cfg, p, st = self.cfg, self.p, self.state
 
-        # the learned residual at the state (Algorithm 1 line 3)
-        mu, sig = self._residual_at(obs, st.steering)
+        # the phase, then the learned residual at the state (Algorithm 1 line 3); the GP knows
+        # the truck on two wheels only (its data): before the handover it has no say
+        phase_state = self.guidance.advance_phase(st.guidance, obs)
+        if phase_state.phase == "balance":
+            mu, sig = self._residual_at(obs, st.steering)
+        else:
+            mu, sig = np.zeros(3), np.zeros(3)
         lateral = self._lateral_residual(obs, mu) if cfg.learning.gp_planar else np.zeros(2)
         n_vec = np.array([-math.sin(obs.yaw), math.cos(obs.yaw)])
         margin_m, h_margin, roll_margin_h, roll_max = self._margins(sig)
 
         # guidance: phase, speed, nominal plan (line 4)
-        g, gs = self.guidance.step(st.guidance, obs, ref, float(lateral @ n_vec), margin_m)
+        g, gs = self.guidance.step(phase_state, obs, ref, float(lateral @ n_vec), margin_m)
         # safe planner: the CBF-MPC (line 5)
         sp, sps = self.safe_planner.step(
             st.safe_planner, obs, g, lateral, float(mu[2]), st.balance.bem_offset, margin_m, h_margin
@@ -166,6 +172,7 @@ class SkiStuntController:
         lin = sp.linearization
         diag = Diagnostics(
             phase=g.phase,
+            u_nom=(float(g.u_nom[0, 0]), float(g.u_nom[0, 1])),
             u_plan=(float(u_plan[0]), float(u_plan[1])),
             u_yaw_roll_law=float(b.u_yaw),
             u_yaw_applied=float(u_applied),

@@ -31,16 +31,16 @@ from typing import Literal
 
 import numpy as np
 
-from control.barriers import head_on_alignment
+from control.barriers import HocbfGains, head_on_alignment
 from control.config import ControllerConfig
 from control.follower import follow_path
 from control.initiation import LiftModel, lift_speed, nominal_lift_model, plan_sharp_turn_approach
 from control.params import TruckParams
 from control.paths import PlannedPath
-from control.planner import Disc, LatticePlanner, PlanStart, PlanTarget
+from control.planner import Disc, LatticePlanner, PlanStart, PlanTarget, barrier_speed_coefficient
 from control.pursuit import line_point_ahead, pursuit_curvature
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
-from control.turns import TurnSet, four_wheel_turns, two_wheel_turns
+from control.turns import TurnSet, four_wheel_turns, lateral_accel_at_roll, two_wheel_turns
 from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
 
 Phase = Literal["four-wheel", "initiate", "balance"]
@@ -110,24 +110,39 @@ class Guidance:
         self.four_wheel_band = RollBand(-lim, lim)
         self.four_wheel_turns = four_wheel_turns(params, cfg.turns, cfg.steering)
         self.two_wheel_turns = two_wheel_turns(params, band, cfg.turns, cfg.steering)
+        m = cfg.planner.roll_margin
+        self.plan_band = RollBand(band.lo + m, band.hi - m) if band.hi - band.lo > 3 * m else band
+        self.plan_turns = two_wheel_turns(params, self.plan_band, cfg.turns, cfg.steering)
+        b = cfg.barriers
+        self.safe_gains = (
+            HocbfGains.paper(*b.paper_gamma) if b.cbf_gains == "paper" else HocbfGains.from_poles(*b.obstacle_poles)
+        )
         self._disc_margin = 0.0
         self.discs = self._discs(0.0)
         self._planners: dict[tuple[float, float, float, bool], LatticePlanner] = {}
         self.preview_s = cfg.planner.follow_preview_s
 
     def _discs(self, margin_m: float) -> tuple[Disc, ...]:
-        """Keep-out discs of a plan: the barrier's radius (R + R_eps + body reach + the GP's
-        sigma margin ``margin_m`` [m]) and ``planner.clearance`` more, so that a plan followed
-        with its usual tracking error leaves the barrier inactive."""
-        c = self.cfg.planner.clearance + margin_m
-        return tuple(Disc(o.x, o.y, o.radius + o.buffer + c) for o in self.obstacles)
+        """Keep-out discs of a plan: the barrier's radius rho (R + R_eps + body reach + the GP's
+        sigma margin ``margin_m`` [m]) grown with the passing speed as the barrier's own
+        invariant set asks (``control.planner.barrier_speed_coefficient``), and
+        ``planner.clearance`` more, so that a plan followed with its usual tracking error
+        leaves the barrier inactive. Without barriers: rho and the clearance only."""
+        b = self.cfg.barriers
+        coef = barrier_speed_coefficient(self.safe_gains.k0, self.safe_gains.k1) if b.use_cbf else 0.0
+        return tuple(
+            Disc(o.x, o.y, o.radius + o.buffer + margin_m, coef, self.cfg.planner.clearance)
+            for o in self.obstacles
+        )
 
     # ------------------------------------------------------------------ state
     def reset(self, state: TruckState | None) -> GuidanceState:
         four = state is not None and state.roll <= -self.p.phi_g + FOUR_WHEEL_ROLL_MARGIN
         return GuidanceState(phase="four-wheel" if four else "balance")
 
-    def _next_phase(self, gs: GuidanceState, obs: TruckState, ref: Reference) -> GuidanceState:
+    def advance_phase(self, gs: GuidanceState, obs: TruckState) -> GuidanceState:
+        """The phase for this observation: four wheels -> sharp turn at its planned point (not
+        before ``start_s``) -> balance once the roll passes ``handover_roll``."""
         ini = self.cfg.initiation
         if gs.phase == "balance":
             return gs
@@ -174,10 +189,10 @@ class Guidance:
         heading (left > 0), which the nominal yaw rate cancels; ``margin_m`` [m]: the barrier's
         sigma margin this cycle (plans keep clear of it too)."""
         cfg = self.cfg
+        gs = self.advance_phase(gs, obs)
         margin_q = round(margin_m, 1)  # plans see the margin in 0.1 m steps (their cache keys)
         if margin_q != self._disc_margin:
             self.discs, self._disc_margin = self._discs(margin_q), margin_q
-        gs = self._next_phase(gs, obs, ref)
         phase = gs.phase
         ini = cfg.initiation
         planner_kind = cfg.guidance.guidance == "planner"
@@ -308,12 +323,13 @@ class Guidance:
 
     # ------------------------------------------------------------------ planning
     def _turns_now(self, obs: TruckState) -> TurnSet:
-        """The two-wheel turn set with the learned roll residual balanced at the band's edges,
-        at this speed and heading (``control.turns``; the nominal one without a GP)."""
+        """The turn set plans use: on the band less ``planner.roll_margin`` each side, with the
+        learned roll residual balanced at its edges at this speed and heading
+        (``control.turns``; the nominal one without a GP)."""
         if isinstance(self.residual, ZeroResidual):
-            return self.two_wheel_turns
+            return self.plan_turns
         v = max(obs.speed, self.cfg.turns.min_speed_two_wheel)
-        edges = np.array([self.band.lo, self.band.hi])
+        edges = np.array([self.plan_band.lo, self.plan_band.hi])
         steer = np.arctan(
             -self.p.gravity * np.tan(edges) / (v * v) * self.p.wheelbase * np.cos(edges + self.p.phi_g)
         )
@@ -324,17 +340,16 @@ class Guidance:
         )
         mu = self.residual.predict(q, variance=False, roll_gradient=False).mean[:, 2]
         return two_wheel_turns(
-            self.p, self.band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
+            self.p, self.plan_band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
         )
 
     def _planner_for(self, turns: TurnSet, v_max: float) -> LatticePlanner:
-        """A planner for ``turn_fraction`` of ``turns`` and top speed ``v_max``, cached on the
-        limits rounded to 2 % (the primitive table costs ~1 ms to build)."""
-        frac = self.cfg.planner.turn_fraction
+        """A planner for ``turns`` and top speed ``v_max``, cached on the limits rounded to
+        0.01 m/s^2 (the primitive table costs ~1 ms to build)."""
         key = (round(turns.a_left, 2), round(turns.a_right, 2), round(v_max, 1), turns.two_wheel)
         pl = self._planners.get(key)
         if pl is None:
-            pl = LatticePlanner(turns.scaled(frac), self.cfg.planner, v_max)
+            pl = LatticePlanner(turns, self.cfg.planner, v_max)
             if len(self._planners) > 32:
                 self._planners.clear()
             self._planners[key] = pl
@@ -355,8 +370,9 @@ class Guidance:
         for d in self.discs:
             wx, wy = d.x - ox, d.y - oy
             along, perp = wx * u[0] + wy * u[1], wx * u[1] - wy * u[0]
-            if abs(perp) < d.r:
-                half = math.sqrt(d.r * d.r - perp * perp)
+            r = float(d.radius(ref.speed))
+            if abs(perp) < r:
+                half = math.sqrt(r * r - perp * perp)
                 chords.append([along - half, along + half])
         stretches: list[list[float]] = []
         for lo, hi in sorted(chords):
@@ -389,8 +405,9 @@ class Guidance:
         else:
             target = PlanTarget(ref.goal[0], ref.goal[1], ref.tolerance)
         planner = self._planner_for(turns, v_max)
-        v = max(obs.speed, 0.5)
-        start = PlanStart(obs.x, obs.y, obs.yaw, obs.speed, v * obs.yaw_rate)
+        # the lean says where the turn is heading (the BEM): a truck recovering from a handover
+        # at -25 deg keeps turning left while its roll comes up, whatever its yaw rate now
+        start = PlanStart(obs.x, obs.y, obs.yaw, obs.speed, lateral_accel_at_roll(self.p, obs.roll))
         new = planner.plan(obs.t, start, target, self.discs)
         keep = False
         if gs.path is not None and point is not None and not off and new.reached:
@@ -421,7 +438,7 @@ class Guidance:
         t0 = time.perf_counter()
         estimate = None
         if ref.kind != "free":
-            planner = self._planner_for(self.two_wheel_turns, ref.speed)
+            planner = self._planner_for(self.plan_turns, ref.speed)
 
             if ref.kind == "line":
                 target, _ = self._line_target(obs.x, obs.y, ref)

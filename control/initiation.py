@@ -238,5 +238,6 @@ def _approach_blocked(
     ally = np.concatenate([arc_y, sy, ly], axis=1)
     blocked = np.zeros(turns.shape, dtype=bool)
     for d in discs:
-        blocked |= np.any((allx - d.x) ** 2 + (ally - d.y) ** 2 < d.r * d.r, axis=1)
+        r = float(d.radius(lift.entry_speed))  # the approach runs at about the entry speed
+        blocked |= np.any((allx - d.x) ** 2 + (ally - d.y) ** 2 < r * r, axis=1)
     return blocked

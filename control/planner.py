@@ -77,11 +77,32 @@ class PlanTarget:
 
 @dataclass(frozen=True)
 class Disc:
-    """A keep-out disc for the plan: centre [m], radius [m]."""
+    """A keep-out disc for the plan: centre [m] and a radius that grows with the speed v at
+    which the plan passes, sqrt(r^2 + speed_coef v^2) + extra [m]: an obstacle barrier with
+    gains (k0, k1) lets a straight pass at speed v go only as close as d^2 - rho^2 >= c v^2,
+    c = (k1^2 / k0 - 2) / k0 (``barrier_speed_coefficient``), so a plan that passes closer is
+    one the barrier will not let the truck follow."""
 
     x: float
     y: float
     r: float
+    speed_coef: float = 0.0
+    extra: float = 0.0
+
+    def radius(self, speed: np.ndarray | float) -> np.ndarray | float:
+        return np.sqrt(self.r * self.r + self.speed_coef * speed * speed) + self.extra
+
+    def shrunk_to(self, limit: float, speed: float) -> Disc:
+        """This disc, no larger than ``limit`` [m] at ``speed`` (a fixed radius then)."""
+        here = float(self.radius(speed))
+        return self if here <= limit else Disc(self.x, self.y, max(limit, 0.0))
+
+
+def barrier_speed_coefficient(k0: float, k1: float) -> float:
+    """[s^2] c of ``Disc``: the HOCBF h_dd + k1 h_d + k0 h >= 0 with h = d^2 - rho^2 along a
+    straight pass at speed v (h = d_min^2 - rho^2 + v^2 t^2) is smallest at t = -k1 / k0, where
+    it is 2 v^2 - k1^2 v^2 / k0 + k0 (d_min^2 - rho^2); >= 0 needs d_min^2 - rho^2 >= c v^2."""
+    return max((k1 * k1 / k0 - 2.0) / k0, 0.0)
 
 
 def speed_levels(v_min: float, v_max: float, step: float) -> np.ndarray:
@@ -227,15 +248,17 @@ def _segment_min_dist2(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.nd
     return ex * ex + ey * ey
 
 
-def _disc_arrays(discs: tuple[Disc, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Disc centres and radii as (1, M) arrays, for broadcasting against (N, 1) nodes."""
-    a = np.array([(d.x, d.y, d.r) for d in discs], dtype=float).reshape(-1, 3)
-    return a[None, :, 0], a[None, :, 1], a[None, :, 2]
+def _disc_arrays(discs: tuple[Disc, ...], speed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Disc centres (1, M) and radii at the speeds (N, 1) -> (N, M), for broadcasting."""
+    a = np.array([(d.x, d.y, d.r, d.speed_coef, d.extra) for d in discs], dtype=float).reshape(-1, 5)
+    r = np.sqrt(a[None, :, 2] ** 2 + a[None, :, 3] * speed[:, None] ** 2) + a[None, :, 4]
+    return a[None, :, 0], a[None, :, 1], r
 
 
 def shot_is_clear(
     px: np.ndarray, py: np.ndarray, yaw: np.ndarray, s0: np.ndarray, turn: np.ndarray,
     radius: np.ndarray, side: float | np.ndarray, target: PlanTarget, discs: tuple[Disc, ...],
+    speed: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """Whether the turn-then-straight paths (straight s0, arc of ``radius`` turning ``turn``
     [rad] to ``side``, straight to the target) stay out of every disc, in closed form: a
@@ -243,7 +266,7 @@ def shot_is_clear(
     the centre's direction lies within the swept angle, else that of the nearer end."""
     if not discs:
         return np.ones(px.shape, dtype=bool)
-    dx, dy, dr = _disc_arrays(discs)
+    dx, dy, dr = _disc_arrays(discs, speed)
     r2 = dr * dr
     ch, sh = np.cos(yaw), np.sin(yaw)
     bx, by = px + s0 * ch, py + s0 * sh
@@ -271,17 +294,18 @@ def around_discs_length(px: np.ndarray, py: np.ndarray, target: PlanTarget, disc
     gx, gy = target.x, target.y
     best = np.hypot(gx - px, gy - py)
     for d in discs:
+        rr = d.r + d.extra  # the radius at standstill: the smallest, so a bound
         ax, ay = px - d.x, py - d.y
         bx, by = gx - d.x, gy - d.y
         d1, d2 = np.hypot(ax, ay), math.hypot(bx, by)
-        outside = (d1 > d.r) & (d2 > d.r)
-        crosses = _segment_min_dist2(px, py, gx, gy, d.x, d.y) < d.r * d.r
+        outside = (d1 > rr) & (d2 > rr)
+        crosses = _segment_min_dist2(px, py, gx, gy, d.x, d.y) < rr * rr
         cosang = (ax * bx + ay * by) / np.maximum(d1 * d2, 1e-12)
         theta = np.arccos(np.clip(cosang, -1.0, 1.0))
-        r1 = np.arccos(np.minimum(d.r / np.maximum(d1, 1e-12), 1.0))
-        r2 = math.acos(min(d.r / max(d2, 1e-12), 1.0))
+        r1 = np.arccos(np.minimum(rr / np.maximum(d1, 1e-12), 1.0))
+        r2 = math.acos(min(rr / max(d2, 1e-12), 1.0))
         arc = np.maximum(theta - r1 - r2, 0.0)
-        way = np.sqrt(np.maximum(d1 * d1 - d.r * d.r, 0.0)) + math.sqrt(max(d2 * d2 - d.r * d.r, 0.0)) + d.r * arc
+        way = np.sqrt(np.maximum(d1 * d1 - rr * rr, 0.0)) + math.sqrt(max(d2 * d2 - rr * rr, 0.0)) + rr * arc
         best = np.where(outside & crosses, np.maximum(best, way), best)
     return best
 
@@ -300,8 +324,9 @@ class DistanceField:
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
-        xs = [target.x, around[0]] + [d.x - d.r for d in discs] + [d.x + d.r for d in discs]
-        ys = [target.y, around[1]] + [d.y - d.r for d in discs] + [d.y + d.r for d in discs]
+        # discs at their standstill radius, the smallest: the field is a lower bound
+        xs = [target.x, around[0]] + [d.x - d.r - d.extra for d in discs] + [d.x + d.r + d.extra for d in discs]
+        ys = [target.y, around[1]] + [d.y - d.r - d.extra for d in discs] + [d.y + d.r + d.extra for d in discs]
         x0, x1 = min(xs) - margin, max(xs) + margin
         y0, y1 = min(ys) - margin, max(ys) + margin
         res = max(0.5, math.sqrt((x1 - x0) * (y1 - y0) / max_cells))
@@ -312,7 +337,7 @@ class DistanceField:
         gx, gy = np.meshgrid(cx, cy)
         free = np.ones((ny, nx), dtype=bool)
         for d in discs:
-            free &= (gx - d.x) ** 2 + (gy - d.y) ** 2 > d.r * d.r
+            free &= (gx - d.x) ** 2 + (gy - d.y) ** 2 > (d.r + d.extra) ** 2
         idx = np.arange(nx * ny).reshape(ny, nx)
         rows, cols, wts = [], [], []
         for dy, dx, c in ((0, 1, 1.0), (1, 0, 1.0), (1, 1, math.sqrt(2.0)), (1, -1, math.sqrt(2.0))):
@@ -412,7 +437,8 @@ class LatticePlanner:
         times = (np.maximum(length, np.tile(around, 4)) / vv).reshape(4, n)
         h = np.min(times, axis=0)
         own = slice(0, 2 * n)
-        clear = shot_is_clear(x4[own], y4[own], yaw4[own], s0[own], turn[own], radius[own], sides[own], target, discs)
+        clear = shot_is_clear(x4[own], y4[own], yaw4[own], s0[own], turn[own], radius[own], sides[own], target,
+                              discs, vv[own])  # fmt: skip
         t_own = np.where(clear, length[own] / vv[own], np.inf).reshape(2, n)
         left_better = t_own[0] <= t_own[1]
         shot_t = np.where(left_better, t_own[0], t_own[1])
@@ -459,12 +485,13 @@ class LatticePlanner:
         return {"x": px, "y": py, "yaw": pyaw, "kappa": pk, "v": np.full(len(px), v)}
 
     @staticmethod
-    def _near_cost(px: np.ndarray, py: np.ndarray, discs: tuple[Disc, ...], duration: float) -> tuple[np.ndarray, np.ndarray]:
-        """(blocked (N,), proximity penalty (N,)) of sample sets (N, m)."""
+    def _near_cost(px: np.ndarray, py: np.ndarray, pv: np.ndarray, discs: tuple[Disc, ...], duration: float) -> tuple[np.ndarray, np.ndarray]:
+        """(blocked (N,), proximity penalty (N,)) of sample sets (N, m) at speeds pv (N, m)."""
         if not discs:
             return np.zeros(px.shape[0], dtype=bool), np.zeros(px.shape[0])
-        dx, dy, dr = _disc_arrays(discs)
-        dist = np.sqrt((px[:, :, None] - dx[None]) ** 2 + (py[:, :, None] - dy[None]) ** 2) - dr[None]
+        n, m = px.shape
+        dx, dy, dr = _disc_arrays(discs, pv.reshape(-1))
+        dist = np.sqrt((px[:, :, None] - dx[None]) ** 2 + (py[:, :, None] - dy[None]) ** 2) - dr.reshape(n, m, -1)
         edge = np.min(dist, axis=1)  # (N, M): each disc's nearest approach
         blocked = np.any(edge < 0.0, axis=1)
         close = np.minimum(np.maximum(1.0 - edge / NEAR_DISTANCE, 0.0), 1.0)
@@ -479,9 +506,7 @@ class LatticePlanner:
         self._use_field(start, target, discs)
         # a disc the truck is already inside (tracking error, a margin that grew) only keeps the
         # plan from going deeper: shrink it to just inside the start
-        discs = tuple(
-            Disc(d.x, d.y, min(d.r, math.hypot(start.x - d.x, start.y - d.y) - 0.05)) for d in discs
-        )
+        discs = tuple(d.shrunk_to(math.hypot(start.x - d.x, start.y - d.y) - 0.05, start.speed) for d in discs)
         n_v = len(tb.speeds)
         w = cfg.heuristic_weight
         cap = cfg.max_expansions * 16 + 64
@@ -516,7 +541,8 @@ class LatticePlanner:
         c0, s0 = math.cos(start.yaw), math.sin(start.yaw)
         wx = start.x + c0 * rp["x"] - s0 * rp["y"]
         wy = start.y + s0 * rp["x"] + c0 * rp["y"]
-        blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], discs, cfg.primitive_s)
+        rv_s = rp["v"][:, ::CHECK_EVERY]
+        blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], rv_s, discs, cfg.primitive_s)
         side_frac = np.where(tb.accel[ra_a] >= 0, tset.a_left, tset.a_right)
         g_root = rdur_a + LEAN_PENALTY * rdur_a * (tb.accel[ra_a] / side_frac) ** 2 + near
 
@@ -568,10 +594,8 @@ class LatticePlanner:
             # the discs that close give way by that primitive's length (the barrier still
             # keeps the real obstacle out); the plan then leads away from them
             reach = max(v0, tset.v_min) * cfg.primitive_s
-            discs = tuple(
-                Disc(d.x, d.y, min(d.r, math.hypot(start.x - d.x, start.y - d.y) - reach)) for d in discs
-            )
-            blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], discs, cfg.primitive_s)
+            discs = tuple(d.shrunk_to(math.hypot(start.x - d.x, start.y - d.y) - reach, v0) for d in discs)
+            blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], rv_s, discs, cfg.primitive_s)
             g_root = rdur_a + LEAN_PENALTY * rdur_a * (tb.accel[ra_a] / side_frac) ** 2 + near
         ok = np.flatnonzero(~blocked)
         n_root = len(ok)
@@ -620,7 +644,7 @@ class LatticePlanner:
             bx, by = tb.x[pid_a], tb.y[pid_a]
             wx = nx[par_a][:, None] + c * bx - s * by
             wy = ny[par_a][:, None] + s * bx + c * by
-            blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], discs, tb.duration)
+            blocked, near = self._near_cost(wx[:, ::CHECK_EVERY], wy[:, ::CHECK_EVERY], tb.v[pid_a][:, ::CHECK_EVERY], discs, tb.duration)
             keep = np.flatnonzero(~blocked)
             if len(keep) == 0:
                 continue

@@ -179,6 +179,7 @@ def _row(
         "cmd_speed": cmd.speed,
         "cmd_steer": cmd.steer,
         "roll_target": diag.roll_target,
+        "u_yaw_nominal": diag.u_nom[1],
         "u_yaw_plan": diag.u_plan[1],
         "u_yaw_roll_law": diag.u_yaw_roll_law,
         "u_yaw_applied": diag.u_yaw_applied,

@@ -22,7 +22,8 @@ TWIN_BAND = RollBand(math.radians(-12.0), math.radians(3.5))
 
 
 def _turns(band: RollBand = BAND):  # type: ignore[no-untyped-def]
-    return two_wheel_turns(P, band, CFG.turns, CFG.steering).scaled(CFG.planner.turn_fraction)
+    m = CFG.planner.roll_margin
+    return two_wheel_turns(P, RollBand(band.lo + m, band.hi - m), CFG.turns, CFG.steering)
 
 
 def _plan(start: PlanStart, target: PlanTarget, discs=(), band: RollBand = BAND, v_max: float = 3.3):  # type: ignore[no-untyped-def]
@@ -51,7 +52,8 @@ def test_plans_reach_the_target_outside_the_discs_within_the_turn_set(case: int)
     t = pl.turns
     kl = np.minimum(t.a_left / a["v"] ** 2, t.kappa_cap_left)
     kr = np.minimum(t.a_right / a["v"] ** 2, t.kappa_cap_right)
-    assert np.all(a["kappa"] <= kl * (1 + 1e-6) + 1e-9) and np.all(-a["kappa"] <= kr * (1 + 1e-6) + 1e-9)
+    # (resampled to equal time steps: kappa and v interpolate apart, 1e-3 at a corner)
+    assert np.all(a["kappa"] <= kl * (1 + 1e-3)) and np.all(-a["kappa"] <= kr * (1 + 1e-3))
     assert np.all(a["v"] >= t.v_min - 1e-9)
     # the path's own geometry: consecutive samples are as far apart as its speed says
     step = np.hypot(np.diff(a["x"]), np.diff(a["y"]))
