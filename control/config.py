@@ -150,7 +150,10 @@ class InitiationConfig:
 class MpcConfig:
     """The CBF-MPC (eq 18, ``control.mpc``): horizon, weights, input bands, solver."""
 
-    horizon: int = param(5, "", "MPC horizon H", ge=1, le=50)
+    # at most 50: 1 s ahead at 20 ms, ~5x the roll's time constant (a longer plan changes
+    # little), and the cycle grows ~linearly with H (median 2.7 / 6.1 / 9.8 ms at H = 15 /
+    # 30 / 50 here), so H = 50 still fits the control period with room
+    horizon: int = param(5, "", "MPC horizon H (1 s ahead at most)", ge=1, le=50)
     w_state: tuple[float, float, float, float, float, float] = param((20.0, 20.0, 20.0, 10.0, 10.0, 10.0), "", "W1 on e = chi_d - chi, chi = [x, y, roll, x_dot, y_dot, roll_dot] (paper)", ge=0.0)
     w_input: tuple[float, float] = param((5.0, 5.0), "", "W2 on u_s - u_nom (paper)", ge=0.0)
     speed_band: float = param(0.2, "m/s^2", "the MPC may change u_v this much from the speed loop's", ge=0.0)

@@ -58,7 +58,7 @@ class GuidanceState:
     path: PlannedPath | None = None  # the plan being followed (or the four-wheel approach)
     path_index: int = 0  # sample of the last projection onto it
     replan_at: float = -math.inf  # [s]
-    initiate_t0: float | None = None  # [s] when the sharp turn began
+    initiate_t0: float | None = None  # [s] when the sharp turn began, or the ramp was reached
     lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
     speed_cmd: float | None = None  # [m/s] last speed command (the braking limit)
 
@@ -235,7 +235,11 @@ class Guidance:
         v_cmd = max(v_cmd, prev - cfg.turns.brake_max * cfg.dt)
         gs = replace(gs, speed_cmd=v_cmd)
 
-        timed_out = phase == "initiate" and gs.initiate_t0 is not None and obs.t - gs.initiate_t0 > ini.timeout_s
+        if phase == "four-wheel" and ini.kind == "ramp" and self.ramp is not None and gs.initiate_t0 is None:
+            r = self.ramp
+            if (obs.x - r.x) * math.cos(r.yaw) + (obs.y - r.y) * math.sin(r.yaw) >= 0.0:
+                gs = replace(gs, initiate_t0=obs.t)  # the ramp's foot: the initiation begins
+        timed_out = phase != "balance" and gs.initiate_t0 is not None and obs.t - gs.initiate_t0 > ini.timeout_s
         floor, tie = (-math.inf, False)
         if not planner_kind and phase == "balance":
             floor, tie = self._tie_break(obs)

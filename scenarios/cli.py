@@ -34,9 +34,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from scenarios.limits import MAX_HORIZON, check_run_limits
 from scenarios.recording import has_display
-from scenarios.spec import ScenarioError, ScenarioSpec, load_scenario
+from scenarios.spec import MAX_HORIZON, ScenarioError, ScenarioSpec, load_scenario
 
 PROG = "skistunt"
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -309,9 +308,8 @@ def _check_out(path: Path | None) -> None:
 
 
 def _load(name_or_path: str | Path, args: argparse.Namespace) -> ScenarioSpec:
-    """A scenario with the command line's --set and --plant, within the run limits."""
+    """A scenario with the command line's --set and --plant."""
     spec = load_scenario(name_or_path, _overrides(args))
-    check_run_limits(spec)
     return spec
 
 

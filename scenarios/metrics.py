@@ -39,6 +39,7 @@ FAILURE_REASONS: tuple[str, ...] = (
     "rollover",  # rolled_over
     "diverged",  # the simulation diverged (the runner's error says so)
     "interrupted",  # Ctrl-C
+    "initiation-timeout",  # a four-wheel start's sharp turn or ramp never put it on two wheels
     "error",  # any other error that ended the run
     "goal-not-reached",  # a goal scenario, goal never within goal.tolerance_m
     "tracking-error",  # a line scenario, final tracking error above reference.tolerance_m
@@ -166,6 +167,7 @@ def failure_reason(
     tracked_reference: bool | None,
     two_wheel_ok: bool,
     success: bool,
+    initiation_timed_out: bool = False,
 ) -> str | None:
     """The first of :data:`FAILURE_REASONS` that applies; None for a successful run.
 
@@ -177,6 +179,7 @@ def failure_reason(
         ("rollover", rolled_over),
         ("diverged", error is not None and "diverged" in error.lower()),
         ("interrupted", interrupted),
+        ("initiation-timeout", initiation_timed_out),
         ("error", error is not None),
         ("goal-not-reached", reached_goal is False),
         ("tracking-error", tracked_reference is False),
@@ -328,6 +331,7 @@ def summarize(
         tracked_reference=None if free else tracked,
         two_wheel_ok=two_wheel_ok,
         success=success,
+        initiation_timed_out="initiation-timeout" in kinds,
     )
     cbf_gains = spec.controller.get("cbf_gains", BarrierConfig.cbf_gains)
 

@@ -20,12 +20,15 @@ again, with the number of obstacles kept):
   plus an initiation;
 * analytic plant: two-wheel start at the cruise speed, goal tolerance 0.5;
 * twin: four-wheel start at the cruise speed, ``[twin] randomize = true``, goal tolerance
-  1.0, ``success.min_two_wheel_s = 3``, and one of two initiations (equally likely): a
+  1.0, ``success.min_two_wheel_s = 1`` (the goal counts only on two wheels), and one of two initiations (equally likely): a
   ``sharp-turn`` at ``start_s`` in [0.5, 1.5] s with ``steer_deg = 30``, or a ``ramp``
   ``ramp_distance_m`` in [3, 6] ahead along the start heading (``start_s`` = the time to
   reach it at the start speed). The ramp lies on the straight path along the start
-  heading, so no obstacle may come within 1 m (the truck's half width and the ramp's
-  offset) of the first ramp_distance + 4 of that path, buffer included.
+  heading, and the truck meets it at ~3.5 m/s, so that path is kept as clear as the gaps
+  between obstacles: no obstacle's buffer edge comes within 3 m of its first
+  ramp_distance + 4 m (an obstacle barrier keeps a truck at that speed ~2 m further out
+  than its radius, ``control.planner.barrier_speed_coefficient``, and would push it off
+  the ramp).
 
 No ``[controller]`` keys are written: the scenes take the controller's defaults.
 """
@@ -65,12 +68,14 @@ class SceneRules:
     roll_band: tuple[float, float] = (-10.0, 10.0)
     analytic_goal_tolerance: float = 0.5
     twin_goal_tolerance: float = 1.0
-    twin_min_two_wheel_s: float = 3.0
+    # on two wheels when it arrives (a stunt's goal counts on two wheels) and for at least this
+    # long: a ramp 6 m out leaves 8 m of a 14 m scene, 2.3 s at 3.5 m/s
+    twin_min_two_wheel_s: float = 1.0
     sharp_turn_start_s: tuple[float, float] = (0.5, 1.5)
     sharp_turn_steer_deg: float = 30.0
     ramp_distance: tuple[float, float] = (3.0, 6.0)
     ramp_path_extra: float = 4.0  # the ramp path runs ramp_distance + this along the heading
-    ramp_path_clear: float = 1.0  # buffer edge to the ramp path, at least
+    ramp_path_clear: float = 3.0  # buffer edge to the ramp path, at least (as gap_min)
 
     def duration_s(self, distance: float, speed: float) -> float:
         """ceil(4 D / v + 10) [s]: three straight-line times and the initiation, with room."""

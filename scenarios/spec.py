@@ -128,6 +128,8 @@ def _controller_file_fields() -> dict[str, tuple[str, schema.FileField]]:
 
 
 CONTROLLER_KEYS = _controller_file_fields()
+# the MPC horizon's bound, from its field (control.config.MpcConfig.horizon)
+MAX_HORIZON = int(CONTROLLER_KEYS["horizon"][1].bounds["le"])
 SAFETY_FIELDS = schema.file_fields(SafetyConfig)
 INITIATION_FIELDS = schema.file_fields(InitiationConfig)
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.-]+$")

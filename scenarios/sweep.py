@@ -62,7 +62,6 @@ from typing import Any
 import numpy as np
 
 from scenarios import results
-from scenarios.limits import check_run_limits
 from scenarios.spec import ScenarioError, ScenarioSpec, speed_overrides, with_overrides
 from scenarios.workers import (
     THREAD_VARS,
@@ -223,7 +222,6 @@ def build_cases(
             if plant:
                 overrides.append(f"plant={plant}")
             sp = with_overrides(spec, overrides) if overrides else spec
-            check_run_limits(sp)
             others = [
                 (a, v)
                 for a, v in zip(axes, point, strict=True)

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from scenarios.cli import main
-from scenarios.limits import MAX_HORIZON
+from scenarios.spec import MAX_HORIZON
 
 BAD = [
     ["run", "twin-obstacle", "--seed", "-5"],

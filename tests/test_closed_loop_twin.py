@@ -163,3 +163,12 @@ def test_a_sharp_turn_toward_a_line_comes_out_facing_it_without_a_loop(_run) -> 
     assert np.max(np.abs(rel_after)) < math.pi
     assert tr["two_wheel"][-50:].all()
     assert not rec.summary["collided"] and not rec.summary["rolled_over"]
+
+
+def test_a_ramp_too_low_to_lift_the_truck_ends_the_run_as_an_initiation_timeout(_run) -> None:
+    """initiation.timeout_s works: a 1 cm ramp never puts the truck on two wheels, and the
+    run stops timeout_s after the ramp's foot with that reason, not at its duration."""
+    spec, rec = _run("twin-ramp", 1, "initiation.ramp_height_m=0.01", "initiation.timeout_s=2.0")
+    s = rec.summary
+    assert not s["success"] and s["failure_reason"] == "initiation-timeout"
+    assert s["sim_s"] < spec.duration_s - 3.0

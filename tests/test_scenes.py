@@ -52,7 +52,7 @@ def check_rules(spec) -> None:
         assert spec.goal.tolerance_m == 0.5 and spec.initiation.kind == "none"
         return
     assert spec.start.mode == "four-wheel" and spec.twin.randomize
-    assert spec.goal.tolerance_m == 1.0 and spec.success.min_two_wheel_s == 3.0
+    assert spec.goal.tolerance_m == 1.0 and spec.success.min_two_wheel_s == 1.0
     ini = spec.initiation
     assert ini.kind in ("sharp-turn", "ramp")
     if ini.kind == "sharp-turn":
@@ -63,7 +63,7 @@ def check_rules(spec) -> None:
         length = ini.ramp_distance_m + 4.0
         end = (s.x + length * math.cos(yaw), s.y + length * math.sin(yaw))
         for o in spec.obstacles:
-            assert _point_segment((o.x, o.y), start, end) > o.radius + o.buffer
+            assert _point_segment((o.x, o.y), start, end) >= o.radius + o.buffer + 3.0 - 1e-9
 
 
 @pytest.mark.parametrize("plant", ["analytic", "twin"])
