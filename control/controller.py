@@ -116,10 +116,12 @@ class SkiStuntController:
         self.obs_gains = self.safe_planner.gains
         self.state = self.reset(None)
 
-    def reset(self, obs: TruckState | None) -> ControllerState:
+    def reset(self, obs: TruckState | None, ref: Reference | None = None) -> ControllerState:
+        """The first state; with the reference, guidance plans a four-wheel start's approach
+        here (longer than a cycle, once)."""
         steer = obs.steer if obs is not None else 0.0
         self.state = ControllerState(
-            guidance=self.guidance.reset(obs),
+            guidance=self.guidance.reset(obs, ref),
             safe_planner=self.safe_planner.reset(),
             balance=BalanceState(),
             steering=SteeringState(steer_cmd=steer, steer_measured=steer),

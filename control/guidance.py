@@ -136,9 +136,19 @@ class Guidance:
         )
 
     # ------------------------------------------------------------------ state
-    def reset(self, state: TruckState | None) -> GuidanceState:
+    def reset(self, state: TruckState | None, ref: Reference | None = None) -> GuidanceState:
+        """The first state. On a four-wheel start before a sharp turn toward a target (and
+        ``ref`` given), the approach is planned here, its best candidates planned on from
+        their exits: longer than a cycle, and done once."""
         four = state is not None and state.roll <= -self.p.phi_g + FOUR_WHEEL_ROLL_MARGIN
-        return GuidanceState(phase="four-wheel" if four else "balance")
+        gs = GuidanceState(phase="four-wheel" if four else "balance")
+        ini = self.cfg.initiation
+        if (
+            four and state is not None and ref is not None and ref.kind != "free"
+            and ini.kind == "sharp-turn" and self.cfg.guidance.guidance == "planner"
+        ):  # fmt: skip
+            gs, _, _ = self._maybe_plan_approach(gs, state, ref, refine=True)
+        return gs
 
     def advance_phase(self, gs: GuidanceState, obs: TruckState) -> GuidanceState:
         """The phase for this observation: four wheels -> sharp turn at its planned point (not
@@ -433,17 +443,23 @@ class Guidance:
             return gs, True, new.plan_ms
         return replace(gs, path=new, path_index=0), True, new.plan_ms
 
-    def _maybe_plan_approach(self, gs: GuidanceState, obs: TruckState, ref: Reference) -> tuple[GuidanceState, bool, float]:
-        """On four wheels before a sharp turn: (re)plan the approach (``control.initiation``)."""
+    def _maybe_plan_approach(self, gs: GuidanceState, obs: TruckState, ref: Reference,
+                             refine: bool = False) -> tuple[GuidanceState, bool, float]:  # fmt: skip
+        """On four wheels before a sharp turn: plan the approach (``control.initiation``) if
+        there is none or the truck has left it (a new one would only trade one estimate for
+        another). With ``refine`` the best few candidates are planned on from their exit
+        poses by the two-wheel planner (``reset`` does this, before the first cycle)."""
         import time
 
-        if gs.path is not None and obs.t < gs.replan_at:
-            return gs, False, 0.0
+        pc = self.cfg.planner
+        if gs.path is not None:
+            point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+            if abs(point.offset) <= pc.replan_offset and abs(point.yaw_error) <= pc.replan_heading:
+                return gs, False, 0.0
         t0 = time.perf_counter()
-        estimate = None
+        estimate = refined = None
         if ref.kind != "free":
             planner = self._planner_for(self.plan_turns, ref.speed)
-
             if ref.kind == "line":
                 target, _ = self._line_target(obs.x, obs.y, ref)
             else:
@@ -452,16 +468,17 @@ class Guidance:
             def estimate(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
                 return planner.estimate_time(x, y, yaw, v, target, self.discs)
 
+            def planned(x: float, y: float, yaw: float, v: float) -> float:
+                plan = planner.plan(0.0, PlanStart(x, y, yaw, v), target, self.discs)
+                return plan.cost if plan.reached else math.inf
+
+            refined = planned if refine else None
+
         appr = plan_sharp_turn_approach(
             obs.t, obs.x, obs.y, obs.yaw, obs.speed, self.cfg.initiation.start_s,
-            self.four_wheel_turns, self.lift, self.discs, estimate,
+            self.four_wheel_turns, self.lift, self.discs, estimate, refine=refined,
         )  # fmt: skip
         ms = (time.perf_counter() - t0) * 1e3
-        gs = replace(gs, replan_at=obs.t + self.cfg.planner.replan_period_s)
-        if gs.path is not None:
-            point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
-            if appr.estimate_s + self.cfg.planner.keep_plan_margin >= gs.path.remaining_time(point) + gs.path.cost:
-                return gs, True, ms
         path = replace(appr.path, cost=appr.estimate_s - appr.path.duration)
         return replace(gs, path=path, path_index=0), True, ms
 

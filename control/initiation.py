@@ -170,10 +170,15 @@ def plan_sharp_turn_approach(
     discs: tuple[Disc, ...],
     time_to_target: TimeToTarget | None,
     dt: float = 0.05,
+    refine: Callable[[float, float, float, float], float] | None = None,
+    refine_best: int = 3,
 ) -> Approach:
     """The approach of the module docstring from the pose (x, y, yaw) at ``speed`` [m/s] at
     time ``t_now`` [s]. ``time_to_target`` estimates the time from the lift's exit pose to the
-    target (None: no target, the lift begins as soon as speed and time allow, straight ahead)."""
+    target (None: no target, the lift begins as soon as speed and time allow, straight ahead).
+    ``refine`` (exit x, y, yaw, speed -> time [s], inf if no way): the ``refine_best``
+    candidates with the best estimates are ranked by it instead (a lower bound cannot tell an
+    exit that heads into an obstacle at speed from one that can still turn away)."""
     v = max(speed, 0.5)
     v_entry = lift.entry_speed
     accel = four_wheel.accel_max
@@ -207,6 +212,11 @@ def plan_sharp_turn_approach(
     )
     blocked = _approach_blocked(x, y, yaw, turns, radius, side, straight, px, py, c, s, lift, discs)
     total = np.where(blocked, np.inf, total)
+    if refine is not None and np.any(np.isfinite(total)):
+        best = [int(j) for j in np.argsort(total)[:refine_best] if np.isfinite(total[j])]
+        base = t_approach + lift.duration
+        for j in best:
+            total[j] = base[j] + refine(float(exit_x[j]), float(exit_y[j]), float(exit_yaw[j]), lift.exit_speed)
     i = int(np.argmin(total)) if np.any(np.isfinite(total)) else int(np.argmin(np.abs(turns)))
     path = _arc_then_straight(
         x, y, yaw, v, float(turns[i]), radius, float(straight[i]), v_entry, accel, dt, t_now

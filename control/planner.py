@@ -33,7 +33,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -500,7 +500,21 @@ class LatticePlanner:
     # ------------------------------------------------------------------ search
     def plan(self, t0: float, start: PlanStart, target: PlanTarget, discs: tuple[Disc, ...]) -> PlannedPath:
         """The fastest path found from ``start`` to ``target`` outside ``discs`` (module
-        docstring); ``t0`` [s] is stamped on the result."""
+        docstring); ``t0`` [s] is stamped on the result. If none reaches the target (a truck
+        fast and close to an obstacle may have no way past the discs as they grow with speed)
+        the discs are relaxed once to their standstill radius less the clearance, and the
+        plan reports ``reached`` as that search does: the barrier, not the plan, keeps the
+        real obstacle out."""
+        wall0 = time.perf_counter()
+        path = self._plan(t0, start, target, discs)
+        if not path.reached and any(d.speed_coef > 0 or d.extra > 0 for d in discs):
+            relaxed = tuple(Disc(d.x, d.y, d.r) for d in discs)
+            second = self._plan(t0, start, target, relaxed)
+            if second.reached or second.cost < path.cost:
+                path = second
+        return replace(path, plan_ms=(time.perf_counter() - wall0) * 1e3)
+
+    def _plan(self, t0: float, start: PlanStart, target: PlanTarget, discs: tuple[Disc, ...]) -> PlannedPath:
         wall0 = time.perf_counter()
         tb, cfg, tset = self.table, self.cfg, self.turns
         self._use_field(start, target, discs)

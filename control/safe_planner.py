@@ -150,11 +150,9 @@ class SafePlanner:
             brake = min(float(plan[0, 0] - u_nom[0, 0]), 0.0) / cfg.guidance.speed_gain
             if brake < 0:
                 prev = st.speed_cmd if st.speed_cmd is not None else speed_cmd
+                # no floor: a truck the barrier slows below the two-wheel speeds may drop onto
+                # four wheels, which is safe; running into the obstacle is not
                 speed_cmd = max(speed_cmd + brake, prev - cfg.turns.brake_max * cfg.dt)
-                if g.phase == "balance":
-                    # never below the slowest two-wheel speed: the roll law's authority falls
-                    # with v (steering per unit roll acceleration grows as 1 / v^2)
-                    speed_cmd = max(speed_cmd, min(cfg.turns.min_speed_two_wheel, g.speed_cmd))
         out = SafePlan(
             plan=plan, speed_cmd=speed_cmd, u_yaw_last_plan=u_yaw_prev if st.have_plan else None,
             solved=solved, status=result.status, iterations=int(result.iterations),

@@ -49,7 +49,7 @@ def _cycles(name: str, overrides: list[str], cycles: int, warmup: int = 50) -> d
         plant = make_plant(spec, "analytic")
         state = plant.reset(start_pose(spec))
         ctl, _ = build_controller(spec, "analytic", plant, cfg, residual)
-        ctl.reset(state)
+        ctl.reset(state, ref)
         for _ in range(round(spec.duration_s / cfg.dt)):
             cmd, diag = ctl.step(state, ref)
             for k, v in (("cycle", diag.cycle_ms), ("solve", diag.solve_ms), ("iters", diag.solver_iterations),

@@ -271,7 +271,7 @@ def _run_scenario(
         print(band.note, file=sys.stderr)
     ref = controller_reference(spec)
     recorder = recording.open_recorder(options.rerun, out_dir, spec, plant, state.t)  # or None
-    ctl.reset(state)
+    ctl.reset(state, ref)
     cfg = ctl.cfg
     rows: list[dict[str, float]] = []
     events: list[dict[str, Any]] = []
