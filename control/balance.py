@@ -32,6 +32,7 @@ from control.nominal import balance_roll_closed_form
 from control.params import TruckParams
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_law import RollLawGains, roll_law_yaw_rate, scheduled_gains
+from control.turns import TurnSet
 from control.types import RollBand, TruckState
 
 Phase = str
@@ -63,10 +64,13 @@ class BalanceOutput:
 class Balance:
     """Build once per scenario."""
 
-    def __init__(self, params: TruckParams, cfg: ControllerConfig, residual: ResidualModel) -> None:
+    def __init__(self, params: TruckParams, cfg: ControllerConfig, residual: ResidualModel,
+                 turns: TurnSet | None = None) -> None:  # fmt: skip
+        """``turns``: the two-wheel turn set; its steering cap bounds the lean at low speed."""
         self.p = params
         self.cfg = cfg
         self.residual = residual
+        self.turns = turns
 
     def step(
         self,
@@ -89,6 +93,11 @@ class Balance:
         u_plan = float(plan[0, 1])
         roll_e, iterations = self._bem(obs, u_plan, planned_steer, learned=phase == "balance")
         if phase == "balance":
+            if self.turns is not None:
+                # never aim at a lean the steering cannot hold at this speed (a truck the barrier
+                # has slowed would fall onto four wheels): the band at speed
+                lo, hi = self.turns.lean_limits(max(obs.speed, 0.1), p.gravity)
+                band = RollBand(max(band.lo, min(lo, band.hi - 1e-6)), min(band.hi, max(hi, band.lo + 1e-6)))
             if bc.bem_yaw_ki > 0:
                 st = self._yaw_integral(st, obs, roll_e, u_yaw_last_plan, band, speed)
                 roll_e += st.bem_yaw_corr

@@ -88,6 +88,7 @@ class TurnConfig:
     accel_max: float = param(1.5, "m/s^2", "acceleration a plan may ask of the drive", gt=0.0)
     min_speed_two_wheel: float = param(1.5, "m/s", "slowest speed a plan uses on two wheels: steering per unit roll acceleration grows as 1/v^2", gt=0.0)
     max_speed: float = param(4.5, "m/s", "fastest speed a plan uses", gt=0.0)
+    steer_hold_fraction: float = param(0.5, "", "on two wheels a steady turn may use this fraction of the steering's range, the rest is the roll law's to correct with: below ~1.5 m/s that, not the band, bounds the lean (holding -10 deg at 0.9 m/s needs 41 deg of steer)", gt=0.0, le=1.0)
     four_wheel_lateral_fraction: float = param(0.5, "", "on four wheels, plans turn at most this fraction of the lateral acceleration that lifts the inner wheels, g tan(phi_G)", gt=0.0, le=1.0)
 
 

@@ -111,7 +111,7 @@ class SkiStuntController:
         self.residual: ResidualModel = residual if use_gp else ZeroResidual()  # type: ignore[assignment]
         self.guidance = Guidance(params, config, self.band, self.obstacles, ramp, self.residual, lift)
         self.safe_planner = SafePlanner(params, config, self.obstacles)
-        self.balance = Balance(params, config, self.residual)
+        self.balance = Balance(params, config, self.residual, self.guidance.two_wheel_turns)
         self.roll_gains = roll_barrier_gains(config)
         self.obs_gains = self.safe_planner.gains
         self.state = self.reset(None)

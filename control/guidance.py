@@ -47,7 +47,8 @@ Phase = Literal["four-wheel", "initiate", "balance"]
 
 LINE_TARGET_TOLERANCE = 1.0  # [m] a line's planning target is only a point to pass
 CHORD_CLEARANCE = 0.5  # [m] a line target past an obstacle's chord lies this much beyond it
-FOUR_WHEEL_ROLL_MARGIN = math.radians(2.0)  # [rad] a start within this of -phi_G is on four wheels
+FOUR_WHEEL_ROLL_MARGIN = math.radians(2.0)  # [rad] a roll within this of -phi_G is on four wheels
+FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class GuidanceState:
     initiate_t0: float | None = None  # [s] when the sharp turn began, or the ramp was reached
     lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
     speed_cmd: float | None = None  # [m/s] last speed command (the braking limit)
+    relift: bool = False  # back on four wheels after a fall: the next lift is a sharp turn
 
 
 @dataclass(frozen=True)
@@ -155,10 +157,16 @@ class Guidance:
         before ``start_s``) -> balance once the roll passes ``handover_roll``."""
         ini = self.cfg.initiation
         if gs.phase == "balance":
-            return gs
+            settled = abs(obs.roll_rate) < FOUR_WHEEL_SETTLED_RATE  # not a bounce through it
+            if obs.roll > -self.p.phi_g + FOUR_WHEEL_ROLL_MARGIN or not settled or self.cfg.guidance.guidance != "planner":
+                return gs
+            # fallen back onto four wheels (slowed too far, or pushed): get up again, by a sharp
+            # turn whatever the first initiation was (there is one ramp, and it is behind)
+            return GuidanceState(phase="four-wheel", speed_cmd=gs.speed_cmd, relift=True)
         if obs.roll >= ini.handover_roll:
             return replace(gs, phase="balance", path=None, replan_at=-math.inf)
-        if gs.phase == "four-wheel" and ini.kind == "sharp-turn" and obs.t >= ini.start_s - 1e-9:
+        kind = self._initiation_kind(gs)
+        if gs.phase == "four-wheel" and kind == "sharp-turn" and (gs.relift or obs.t >= ini.start_s - 1e-9):
             ready = True
             if self.cfg.guidance.guidance == "planner" and gs.path is not None:
                 point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
@@ -166,6 +174,9 @@ class Guidance:
             if ready:
                 return replace(gs, phase="initiate", initiate_t0=obs.t)
         return gs
+
+    def _initiation_kind(self, gs: GuidanceState) -> str:
+        return "sharp-turn" if gs.relift else self.cfg.initiation.kind
 
     # ------------------------------------------------------------------ speed
     def _lift_speed_command(self, gs: GuidanceState, obs: TruckState) -> tuple[float, GuidanceState]:
@@ -200,6 +211,7 @@ class Guidance:
         sigma margin this cycle (plans keep clear of it too)."""
         cfg = self.cfg
         gs = self.advance_phase(gs, obs)
+        kind = self._initiation_kind(gs)
         margin_q = round(margin_m, 1)  # plans see the margin in 0.1 m steps (their cache keys)
         if margin_q != self._disc_margin:
             self.discs, self._disc_margin = self._discs(margin_q), margin_q
@@ -214,11 +226,11 @@ class Guidance:
         if planner_kind and ref.kind != "free":
             if phase == "balance":
                 gs, replanned, plan_ms = self._maybe_replan(gs, obs, ref)
-            elif phase == "four-wheel" and ini.kind == "sharp-turn":
+            elif phase == "four-wheel" and kind == "sharp-turn":
                 gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref)
-        if phase == "four-wheel" and ini.kind == "ramp" and gs.path is None and self.ramp is not None:
+        if phase == "four-wheel" and kind == "ramp" and gs.path is None and self.ramp is not None:
             gs = replace(gs, path=self._ramp_path(obs))
-        if phase == "four-wheel" and ini.kind == "sharp-turn" and ref.kind == "free" and gs.path is None and planner_kind:
+        if phase == "four-wheel" and kind == "sharp-turn" and ref.kind == "free" and gs.path is None and planner_kind:
             gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref)
 
         # speed command
@@ -234,10 +246,10 @@ class Guidance:
             v_cmd = self._line_speed(obs, ref)
         else:
             v_cmd = ref.speed
-        if phase == "four-wheel" and ini.kind == "sharp-turn" and not planner_kind:
+        if phase == "four-wheel" and kind == "sharp-turn" and not planner_kind:
             if obs.t >= ini.start_s - ini.speed_up_s:
                 v_cmd = max(v_cmd, self.lift_entry_speed)
-        if phase == "four-wheel" and ini.kind == "ramp":
+        if phase == "four-wheel" and kind == "ramp":
             v_cmd = max(v_cmd, ini.ramp_speed)
         prev = gs.speed_cmd if gs.speed_cmd is not None else obs.speed
         # only braking is limited (the reason for the limit); a speed-up before a sharp turn
@@ -245,7 +257,7 @@ class Guidance:
         v_cmd = max(v_cmd, prev - cfg.turns.brake_max * cfg.dt)
         gs = replace(gs, speed_cmd=v_cmd)
 
-        if phase == "four-wheel" and ini.kind == "ramp" and self.ramp is not None and gs.initiate_t0 is None:
+        if phase == "four-wheel" and kind == "ramp" and self.ramp is not None and gs.initiate_t0 is None:
             r = self.ramp
             if (obs.x - r.x) * math.cos(r.yaw) + (obs.y - r.y) * math.sin(r.yaw) >= 0.0:
                 gs = replace(gs, initiate_t0=obs.t)  # the ramp's foot: the initiation begins
@@ -475,7 +487,7 @@ class Guidance:
             refined = planned if refine else None
 
         appr = plan_sharp_turn_approach(
-            obs.t, obs.x, obs.y, obs.yaw, obs.speed, self.cfg.initiation.start_s,
+            obs.t, obs.x, obs.y, obs.yaw, obs.speed, obs.t if gs.relift else self.cfg.initiation.start_s,
             self.four_wheel_turns, self.lift, self.discs, estimate, refine=refined,
         )  # fmt: skip
         ms = (time.perf_counter() - t0) * 1e3

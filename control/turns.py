@@ -12,7 +12,9 @@ a_left = a(phi_lo), a_right = -a(phi_hi), and at speed v the curvature band
 
     kappa in [-a_right / v^2, a_left / v^2],
 
-capped by the steering, kappa <= tan(steer_max) / (l1 cos(phi + phi_G)) (eq 3). Braking
+capped by the steering, kappa <= f tan(steer_max) / (l1 cos(phi + phi_G)) (eq 3), f =
+``steer_hold_fraction`` (a steady turn leaves the rest of the steering to the roll law: at low
+speed this, not the band, bounds the lean, ``TurnSet.lean_limits``). Braking
 shrinks the turn as 1 / v^2: speed is the cheapest way to turn tighter. How fast the
 lateral acceleration may change follows from the plan's roll-rate bound (the roll law
 tracks the BEM within its bandwidth): d a / d t = g phi_dot / cos^2(phi) >= g phi_dot, with
@@ -62,6 +64,12 @@ class TurnSet:
     def clip_kappa(self, speed: float, kappa: float) -> float:
         kl, kr = self.kappa_limits(speed)
         return min(max(kappa, -kr), kl)
+
+    def lean_limits(self, speed: float, gravity: float) -> tuple[float, float]:
+        """(lo, hi) [rad]: the leans whose steady turn the steering holds at ``speed`` within its
+        cap, |tan(roll)| <= v^2 kappa_cap / g (nominal BEM); wider than any band at speed."""
+        v2 = speed * speed
+        return (-math.atan(v2 * self.kappa_cap_left / gravity), math.atan(v2 * self.kappa_cap_right / gravity))
 
     def turn_radius(self, speed: float, left: bool) -> float:
         """[m] The tightest turn's radius at ``speed`` to that side."""
@@ -130,8 +138,8 @@ def two_wheel_turns(
         a_left=a_left,
         a_right=a_right,
         a_rate_max=p.gravity * turns.path_roll_rate,
-        kappa_cap_left=steer_curvature_cap(p, steering.steer_max, band.lo),
-        kappa_cap_right=steer_curvature_cap(p, steering.steer_max, band.hi),
+        kappa_cap_left=turns.steer_hold_fraction * steer_curvature_cap(p, steering.steer_max, band.lo),
+        kappa_cap_right=turns.steer_hold_fraction * steer_curvature_cap(p, steering.steer_max, band.hi),
         v_min=turns.min_speed_two_wheel,
         v_max=turns.max_speed,
         brake_max=turns.brake_max,
