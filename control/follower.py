@@ -43,11 +43,12 @@ def follow_path(
     cfg: PlannerConfig,
     preview_s: float,
     hint: int = 0,
+    window: int = 40,
 ) -> FollowCommand:
     """The path-following law of the module docstring at the pose (x, y, yaw) [m, rad] and
     ``speed`` [m/s], reading the path ``preview_s`` [s] ahead; ``hint`` is the sample index of
     the last projection (progress is searched from there)."""
-    point = path.locate(x, y, yaw, hint)
+    point = path.locate(x, y, yaw, hint, window)
     kappa_path, v_path = path.ahead(point, preview_s)
     v = max(speed, 1e-3)
     w = cfg.follow_bandwidth

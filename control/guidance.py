@@ -46,6 +46,7 @@ from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
 Phase = Literal["four-wheel", "initiate", "balance"]
 
 LINE_TARGET_TOLERANCE = 1.0  # [m] a line's planning target is only a point to pass
+ROLLOUT_WINDOW = 8  # path samples searched per predicted step (0.05 s of plan each)
 CHORD_CLEARANCE = 0.5  # [m] a line target past an obstacle's chord lies this much beyond it
 FOUR_WHEEL_ROLL_MARGIN = math.radians(2.0)  # [rad] a roll within this of -phi_G is on four wheels
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
@@ -275,13 +276,15 @@ class Guidance:
     # ------------------------------------------------------------------ nominal law
     def _kappa(
         self, gs: GuidanceState, x: float, y: float, yaw: float, v: float, t: float,
-        ref: Reference, turns: TurnSet, hint: int,
+        ref: Reference, turns: TurnSet, hint: int, first: bool = True,
     ) -> tuple[float, int]:  # fmt: skip
         """Nominal curvature [1/m] at a (predicted) pose, and the path sample it is nearest."""
         if ref.kind == "free" and gs.path is None:
             return 0.0, hint
         if gs.path is not None:
-            cmd = follow_path(gs.path, x, y, yaw, v, turns, self.cfg.planner, self.preview_s, hint)
+            # along the horizon the truck moves a sample or two a step: a short search window
+            window = 40 if first else ROLLOUT_WINDOW
+            cmd = follow_path(gs.path, x, y, yaw, v, turns, self.cfg.planner, self.preview_s, hint, window)
             return cmd.kappa, cmd.point.index
         g = self.cfg.guidance
         if ref.kind == "goal":
@@ -313,7 +316,7 @@ class Guidance:
         hint = gs.path_index
         for k in range(h):
             u_v = k_gain * (v_cmd - v)
-            kappa, hint = self._kappa(gs, px, py, yaw, v, obs.t + k * dt, ref, turns, hint)
+            kappa, hint = self._kappa(gs, px, py, yaw, v, obs.t + k * dt, ref, turns, hint, k == 0)
             u_cmd = min(max(v * kappa - lateral_accel / v, u_lo, u_yaw_floor), u_hi)
             u_rows.append((u_v, u_cmd))
             u_yaw = u_cmd + lateral_accel / v  # the yaw rate the truck then has

@@ -1,13 +1,15 @@
 """Time the fast predictor on a model file, one BLAS thread, and measure the error of the
 approximate variances against the exact one::
 
-    python -m learning.bench MODEL.npz [--modes exact,lowrank,subset] [--queries 2000] [--json]
+    python -m learning.bench MODEL.npz [--modes exact,lowrank,subset,sparse] [--queries 2000] [--json]
 
 Per mode: median wall time of one query (three outputs) for the mean, mean + latent
 variance, and mean + variance + d mean / d xi, and a horizon batch per point
 (``learning.predictor.benchmark_predictor``); for the approximate modes the variance error
 against the exact one on the same queries (``learning.predictor.variance_error``; worst
-output; queries are training inputs perturbed by 0.1 standard deviation).
+output; queries are training inputs perturbed by 0.1 standard deviation), and the mean's
+error in prior standard deviations (only ``sparse``, the FITC posterior of
+``learning.sparse``, has a mean that is not the exact one).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from learning.io import LearningFileError, load_model
 from learning.predictor import ResidualPredictor, benchmark_predictor
+from learning.sparse import SparsePredictor
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
         prog="python -m learning.bench", description=__doc__.split("\n")[0]
     )
     ap.add_argument("model")
-    ap.add_argument("--modes", default="exact,lowrank,subset")
+    ap.add_argument("--modes", default="exact,lowrank,subset,sparse")
     ap.add_argument("--queries", type=int, default=2000)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
@@ -39,7 +42,11 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     for mode in args.modes.split(","):
         with threadpool_limits(limits=1):
-            pred = ResidualPredictor(model, variance=mode)  # type: ignore[arg-type]
+            pred = (
+                SparsePredictor(model)
+                if mode == "sparse"
+                else ResidualPredictor(model, variance=mode)  # type: ignore[arg-type]
+            )
         r = benchmark_predictor(pred, n_queries=args.queries)
         r["rank_or_subset"] = [int(v) for v in pred.lowrank_rank]  # type: ignore[assignment]
         results[mode] = r
@@ -47,14 +54,15 @@ def main(argv: list[str] | None = None) -> int:
             f"{mode:8s} N = {model.n_train}: mean {r['mean_us']:.0f} us, mean+var "
             f"{r['mean_var_us']:.0f} us, mean+var+grad {r['mean_var_grad_us']:.0f} us, "
             f"batch of {int(r['horizon'])} {r['batch_mean_var_per_point_us']:.0f} us/point; "
-            f"rank/subset {list(pred.lowrank_rank)}"
+            f"rank/subset {[int(v) for v in pred.lowrank_rank]}"
         )
         if mode != "exact":
             line += (
                 f"; var error / prior max {r['var_err_prior_max']:.2e} median "
                 f"{r['var_err_prior_p50']:.2e}, std rel. err. p95 {r['std_rel_err_p95']:.2f} "
                 f"(with noise: {r['std_obs_rel_err_p95']:.3f}), below exact "
-                f"{100 * r['var_underestimate_frac']:.1f} %"
+                f"{100 * r['var_underestimate_frac']:.1f} %; mean error / prior std max "
+                f"{r['mean_err_prior_max']:.2e} median {r['mean_err_prior_p50']:.2e}"
             )
         print(line)
     if args.json:

@@ -170,13 +170,22 @@ def subset_factors(model: ResidualGP, n_subset: int = DEFAULT_SUBSET) -> SubsetF
     )
 
 
-def _as_2d(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
+def as_query_block(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
+    """Queries as an (n, d) block and whether one (d,) query was given."""
     x = np.asarray(features, dtype=np.float64)
     single = x.ndim == 1
     X = x[None, :] if single else x
     if X.ndim != 2 or X.shape[1] != d:
         raise ValueError(f"features must have shape ({d},) or (n, {d}), got {x.shape}")
     return X, single
+
+
+def horizon_block(features: np.ndarray, d: int) -> np.ndarray:
+    """An (H, d) block of queries (``predict_batch``), checked."""
+    X = np.asarray(features, dtype=np.float64)
+    if X.ndim != 2:
+        raise ValueError(f"predict_batch needs (H, {d}) features, got {X.shape}")
+    return X
 
 
 class ResidualPredictor:
@@ -320,7 +329,7 @@ class ResidualPredictor:
     # -- public ---------------------------------------------------------------------------
     def mean(self, features: np.ndarray) -> np.ndarray:
         """Mean residual [x_dd, y_dd, roll_dd]: (3,) for (d,) input, (n, 3) for (n, d)."""
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         _, E = self._kernel(X)
         m = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
         return m[0] if single else m
@@ -334,7 +343,7 @@ class ResidualPredictor:
         variance_grad: bool = False,
     ) -> Prediction:
         """Mean, variance and optional gradients w.r.t. the features (see :class:`Prediction`)."""
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         Zq, E = self._kernel(X)
         n_q = X.shape[0]
         mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
@@ -364,15 +373,12 @@ class ResidualPredictor:
 
     def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
         """:meth:`predict` for an (H, d) block, e.g. the MPC horizon (one matrix product)."""
-        X = np.asarray(features, dtype=np.float64)
-        if X.ndim != 2:
-            raise ValueError(f"predict_batch needs (H, {self.dim}) features, got {X.shape}")
-        return self.predict(X, **kwargs)
+        return self.predict(horizon_block(features, self.dim), **kwargs)
 
     def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(mean, d mean / d features): (3,), (3, d) for one query; (n, 3), (n, 3, d) for n.
         Skips the variance, so it costs about twice :meth:`mean`."""
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         Zq, E = self._kernel(X)
         mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
         mg = np.empty((X.shape[0], 3, self.dim))
@@ -401,7 +407,7 @@ class ZeroResidual:
         self.variance_mode = "zero"
 
     def mean(self, features: np.ndarray) -> np.ndarray:
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         return np.zeros(3) if single else np.zeros((X.shape[0], 3))
 
     def predict(
@@ -412,7 +418,7 @@ class ZeroResidual:
         mean_grad: bool = False,
         variance_grad: bool = False,
     ) -> Prediction:
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         lead = () if single else (X.shape[0],)
         grad = np.zeros((*lead, 3, self.dim))
         return Prediction(
@@ -431,7 +437,7 @@ class ZeroResidual:
         return p.mean, p.mean_grad
 
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
-        X, single = _as_2d(features, self.dim)
+        X, single = as_query_block(features, self.dim)
         return np.zeros(3) if single else np.zeros((X.shape[0], 3))
 
 
@@ -454,11 +460,8 @@ def benchmark_predictor(
     """
     from threadpoolctl import threadpool_limits
 
-    pred = (
-        model
-        if isinstance(model, ResidualPredictor)
-        else ResidualPredictor(model, variance=variance)
-    )
+    # any predictor with ResidualPredictor's interface (learning.sparse too), or a model
+    pred = ResidualPredictor(model, variance=variance) if isinstance(model, ResidualGP) else model
     gp = pred.model
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, gp.n_train, n_queries)
@@ -500,7 +503,12 @@ def benchmark_predictor(
     out["lowrank_rank_max"] = float(np.max(pred.lowrank_rank))
     if pred.variance_mode != "exact":
         exact = ResidualPredictor(gp, variance="exact")
-        out.update(variance_error(pred, exact, Xq[: min(500, n_queries)]))
+        held = Xq[: min(500, n_queries)]
+        out.update(variance_error(pred, exact, held))
+        # the approximate modes' means are exact except the sparse posterior's
+        mean_err = np.abs(pred.mean(held) - exact.mean(held)) / (pred._y_scale * np.sqrt(pred._s2))
+        out["mean_err_prior_max"] = float(mean_err.max())
+        out["mean_err_prior_p50"] = float(np.median(mean_err))
     return out
 
 

@@ -36,32 +36,55 @@ PLANNER_SCENARIO = "offset-pair"  # the planner's guidance past two offset obsta
 PLANNER_HORIZONS = (5, 15)
 
 
-def _cycles(name: str, overrides: list[str], cycles: int, warmup: int = 50) -> dict[str, np.ndarray]:
-    """Per-cycle diagnostics of the controller driving ``name`` on the analytic plant with the
-    default GP (the plant restarted whenever the run ends), after ``warmup`` cycles."""
+def _cycles(name: str, overrides: list[str], cycles: int, warmup: int = 50, repeats: int = 3) -> dict[str, np.ndarray]:
+    """Per-cycle diagnostics of the controller on ``name`` (analytic plant, default GP).
+
+    Closed loop first (the plant restarted whenever the run ends): ``closed`` holds each
+    cycle's time with the simulation interleaved, which evicts the controller's working set
+    from the caches between cycles. Then the recorded observations are fed again, in order,
+    to ``repeats`` fresh controllers: ``cycle`` is each cycle's fastest replay, the cost of
+    the controller alone (what a controller on its own computer pays; the repeats take out
+    preemption by the shared machine). ``solve``, ``iters``, ``replanned``, ``plan`` come from
+    the closed loop."""
     spec = load_scenario(name, overrides)
     opts = RunOptions(plant="analytic", seed=0, out_dir=None, use_gp=True)  # type: ignore[arg-type]
     residual = load_residual("analytic", opts)
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
     ref = controller_reference(spec)
-    rows: dict[str, list[float]] = {"cycle": [], "solve": [], "iters": [], "replanned": [], "plan": []}
-    while len(rows["cycle"]) < cycles + warmup:
+    rows: dict[str, list[float]] = {"closed": [], "solve": [], "iters": [], "replanned": [], "plan": []}
+    episodes: list[list[Any]] = []
+    while len(rows["closed"]) < cycles + warmup:
         plant = make_plant(spec, "analytic")
         state = plant.reset(start_pose(spec))
         ctl, _ = build_controller(spec, "analytic", plant, cfg, residual)
         ctl.reset(state, ref)
+        seen = [state]
         for _ in range(round(spec.duration_s / cfg.dt)):
             cmd, diag = ctl.step(state, ref)
-            for k, v in (("cycle", diag.cycle_ms), ("solve", diag.solve_ms), ("iters", diag.solver_iterations),
+            for k, v in (("closed", diag.cycle_ms), ("solve", diag.solve_ms), ("iters", diag.solver_iterations),
                          ("replanned", diag.replanned), ("plan", diag.plan_ms)):  # fmt: skip
                 rows[k].append(float(v))
             plant.apply(cmd)
             state = plant.advance(cfg.dt)
+            seen.append(state)
             if spec.goal is not None and math.hypot(state.x - spec.goal.x, state.y - spec.goal.y) < spec.goal.tolerance_m:
                 break
-            if len(rows["cycle"]) >= cycles + warmup:
+            if len(rows["closed"]) >= cycles + warmup:
                 break
-    return {k: np.array(v[warmup:]) for k, v in rows.items()}
+        episodes.append(seen[:-1])
+    best = np.full(len(rows["closed"]), np.inf)
+    for _ in range(repeats):
+        k = 0
+        for seen in episodes:
+            ctl, _ = build_controller(spec, "analytic", make_plant(spec, "analytic"), cfg, residual)
+            ctl.reset(seen[0], ref)
+            for obs in seen:
+                _, diag = ctl.step(obs, ref)
+                best[k] = min(best[k], diag.cycle_ms)
+                k += 1
+    out = {k: np.array(v[warmup:]) for k, v in rows.items()}
+    out["cycle"] = best[warmup:]
+    return out
 
 
 def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -> dict[str, float]:
@@ -72,6 +95,7 @@ def time_controller(horizon: int, backend: str, cycles: int, warmup: int = 50) -
         "median": float(np.median(t)),
         "p95": float(np.percentile(t, 95)),
         "min": float(np.min(t)),
+        "closed_loop_median": float(np.median(r["closed"])),
         "solve_median": float(np.median(r["solve"])),
         "iterations_mean": float(np.mean(r["iters"])),
         "cycles": int(t.size),
@@ -83,7 +107,8 @@ def time_planner(horizon: int, cycles: int) -> dict[str, float]:
     cycles, over those that did not plan and those that did, and the planning time itself."""
     r = _cycles(PLANNER_SCENARIO, [f"controller.horizon={horizon}"], cycles)
     t, re = r["cycle"], r["replanned"] > 0
-    out = {"median": float(np.median(t)), "p95": float(np.percentile(t, 95)), "cycles": int(t.size)}
+    out = {"median": float(np.median(t)), "p95": float(np.percentile(t, 95)), "cycles": int(t.size),
+           "closed_loop_median": float(np.median(r["closed"]))}  # fmt: skip
     out["median_without_plan"] = float(np.median(t[~re])) if np.any(~re) else math.nan
     if np.any(re):
         out.update(
@@ -110,8 +135,9 @@ def main(args: Any) -> int:
             if not args.json:
                 c, x = row["clarabel"], row["cvxpy"]
                 print(
-                    f"H = {h:2d}  fast path median {c['median']:6.2f} ms  p95 {c['p95']:6.2f}   "
-                    f"cvxpy median {x['median']:6.2f} ms  p95 {x['p95']:6.2f}   ratio {row['cvxpy_over_clarabel']:4.1f}",
+                    f"H = {h:2d}  fast path median {c['median']:6.2f} ms  p95 {c['p95']:6.2f} (closed loop "
+                    f"{c['closed_loop_median']:5.2f})   cvxpy median {x['median']:6.2f} ms  p95 {x['p95']:6.2f}   "
+                    f"ratio {row['cvxpy_over_clarabel']:4.1f}",
                     file=sys.stderr,
                 )
         out["planner"] = {"scenario": PLANNER_SCENARIO}
@@ -121,7 +147,7 @@ def main(args: Any) -> int:
             if not args.json:
                 print(
                     f"planner H = {h:2d}  cycle median {row['median']:5.2f} ms (without a plan "
-                    f"{row['median_without_plan']:5.2f})  re-planning cycle median "
+                    f"{row['median_without_plan']:5.2f}, closed loop {row['closed_loop_median']:5.2f})  re-planning cycle median "
                     f"{row.get('replan_cycle_median', math.nan):5.2f} max {row.get('replan_cycle_max', math.nan):5.2f}  "
                     f"plan median {row.get('plan_ms_median', math.nan):5.2f} max {row.get('plan_ms_max', math.nan):5.2f}",
                     file=sys.stderr,

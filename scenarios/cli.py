@@ -202,6 +202,14 @@ def build_parser() -> argparse.ArgumentParser:
     rnd.add_argument("--seed", type=_count(0), default=0, metavar="S", help="generator seed")
     rnd.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder")
 
+    ch = sub.add_parser("characterise", help="measure what the guidance plans with on a plant")
+    ch.add_argument("what", choices=("lift",), help="lift: the sharp turn's heading change and exit")
+    ch.add_argument("--plant", choices=("analytic", "twin"), default="twin")
+    ch.add_argument("--seeds", type=_count(1), default=20, metavar="N", help="randomised runs")
+    ch.add_argument("--seed", type=_count(0), default=1000, metavar="S", help="first seed")
+    ch.add_argument("--out", type=Path, default=None, metavar="FILE", help="default: the shipped file")
+    ch.add_argument("--quiet", action="store_true", help="no per-run lines")
+
     bench = sub.add_parser("bench", help="time the controller per control cycle")
     bench.add_argument("--json", action="store_true", help="machine-readable output")
     bench.add_argument("--cycles", type=_count(1), default=None, metavar="N", help="cycles to time")
@@ -473,6 +481,13 @@ def _cmd_scenes(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_characterise(args: argparse.Namespace) -> int:
+    mod = _lazy("scenarios.characterise", f"'{PROG} characterise'")
+    argv = [args.what, "--plant", args.plant, "--seeds", str(args.seeds), "--seed", str(args.seed)]
+    argv += ["--out", str(args.out)] if args.out is not None else []
+    return int(mod.main(argv + (["--quiet"] if args.quiet else [])))
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     parse_horizons(args.horizons)
     bench = _lazy("scenarios.bench", "the benchmark")
@@ -494,6 +509,7 @@ COMMANDS = {
     "sweep": _cmd_sweep,
     "scenes": _cmd_scenes,
     "bench": _cmd_bench,
+    "characterise": _cmd_characterise,
     "collect": _cmd_learning,
     "train": _cmd_learning,
     "evaluate": _cmd_learning,

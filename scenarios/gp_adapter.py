@@ -195,22 +195,26 @@ def residual_for_plant(plant: str, gp_path: Path | None, variance: str | None = 
     query at N = 1000) when the spectrum decays, as for the paper's GP; ``"subset"`` (the
     twin's default) the exact posterior variance given 250 pivoted-Cholesky points of the
     1000, also never below the exact one: the twin GP's spectrum does not decay (low rank
-    ~ N), and ``subset`` stays under 0.2 ms a query (docs/learning.md has the figures)."""
+    ~ N), and ``subset`` stays under 0.2 ms a query; ``"sparse"`` (``learning.sparse``) the
+    FITC posterior on all the data through 250 greedy-variance inducing points per output,
+    ~0.1 ms a query, whose mean is FITC's, not the exact one (docs/learning.md has the figures)."""
     if variance is None:
         variance = "lowrank" if plant == "analytic" else "subset"
     from threadpoolctl import threadpool_limits
 
     from learning.io import load_model
     from learning.predictor import ResidualPredictor
+    from learning.sparse import SparsePredictor
     from scenarios.runner import nominal_params
 
     if gp_path is None:
         gp_path = ensure_default_analytic_gp() if plant == "analytic" else default_gp_path(plant)
     model = load_model(gp_path)
-    with threadpool_limits(
-        limits=1
-    ):  # the eigendecompositions: 1 s on one thread, 35 s on two contended
-        predictor = ResidualPredictor(model, variance=variance)  # type: ignore[arg-type]
+    with threadpool_limits(limits=1):  # factorisations: 1 s on one thread, 35 s on two contended
+        if variance == "sparse":
+            predictor = SparsePredictor(model)
+        else:
+            predictor = ResidualPredictor(model, variance=variance)  # type: ignore[arg-type]
     return GPResidual(
         predictor,
         name=f"gp:{Path(gp_path).name}:{variance}",

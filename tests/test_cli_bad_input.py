@@ -38,6 +38,10 @@ BAD = [
     ["scenes", "random", "--plant", "mars"],
     ["scenes"],
     ["bench", "--cycles", "0"],
+    ["characterise", "lift", "--seeds", "0"],
+    ["characterise", "lift", "--seed", "-1"],
+    ["characterise", "roll"],
+    ["characterise", "lift", "--plant", "moon"],
     ["bench", "--horizons", f"5,{MAX_HORIZON + 1}"],
 ]
 

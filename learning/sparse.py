@@ -1,0 +1,214 @@
+"""Sparse GP posterior on all the training data (FITC), for the control loop.
+
+The exact posterior of a :class:`learning.gp.ResidualGP` evaluates its kernel at all N
+training points per query (N = 1000-2500: ~0.4-0.6 ms for the three outputs here). A sparse
+posterior keeps the hyperparameters of the scikit-learn fit and conditions on every
+training point through M << N inducing inputs U_o per output (the M points of a greedy
+pivoted Cholesky of the noise-free kernel, ``learning.predictor.subset_factors``: each pivot
+is the training point the ones before it explain worst, so U spreads over the data).
+
+FITC (Snelson & Ghahramani 2006), per output, standardised units, kernel k (s2, ARD):
+
+    Q_ff = K_fu K_uu^-1 K_uf,   Lambda = diag(K_ff - Q_ff) + n2        (N,)
+    Sigma = (K_uu + K_uf Lambda^-1 K_fu)^-1
+    mean(x) = k_u(x)^T Sigma K_uf Lambda^-1 t           = k_u(x)^T a
+    var(x)  = s2 - k_u^T K_uu^-1 k_u + k_u^T Sigma k_u  = s2 - |R k_u(x)|^2
+
+with t = K alpha the standardised targets (recovered from the model's alpha), and
+R^T R = K_uu^-1 - Sigma (positive semi-definite: Sigma <= K_uu^-1). Numerically, with
+L_u L_u^T = K_uu, V = L_u^-1 K_uf and A = I + V Lambda^-1 V^T = L_A L_A^T:
+
+    a = L_u^-T A^-1 V Lambda^-1 t,   I - A^-1 = C C^T (A's eigenvectors),  R = C^T L_u^-1.
+
+A query costs three kernels of M points and two (M,)-products per output: all three outputs
+with their variances in ~0.1 ms at M = 250 (``python -m learning.bench``). Where the
+inducing points explain the data (the Nystrom residual at them is ~0), mean and variance
+agree with the exact posterior; away from them FITC's variance grows back to the prior.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import cho_solve, cholesky, eigh, solve_triangular
+
+from learning.features import FeatureSet, get_feature_set
+from learning.gp import DEFAULT_SUBSET, ResidualGP
+from learning.predictor import Prediction, as_query_block, horizon_block, subset_factors
+from learning.residuals import TARGET_NAMES
+
+JITTER = 1e-8  # relative to s2, on K_uu
+
+
+def _kernel_unscaled(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """exp(-1/2 sum_i w_i (a_i - b_i)^2) for rows of A (n, d) and B (m, d) -> (n, m)."""
+    aw = A * w
+    d2 = np.sum(aw * A, axis=1)[:, None] + np.sum(B * B * w, axis=1)[None, :] - 2.0 * aw @ B.T
+    return np.exp(-0.5 * np.maximum(d2, 0.0))
+
+
+def fitc_factors(
+    x: np.ndarray, t: np.ndarray, u: np.ndarray, w: np.ndarray, s2: float, n2: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(a (M,), R (M, M)) of the module docstring for one output: training inputs x (N, d),
+    standardised targets t (N,), inducing inputs u (M, d), inverse squared length scales w
+    (d,), signal and noise variances s2, n2 (standardised)."""
+    m = u.shape[0]
+    k_uu = s2 * _kernel_unscaled(u, u, w) + JITTER * s2 * np.eye(m)
+    k_uf = s2 * _kernel_unscaled(u, x, w)  # (M, N)
+    l_u = cholesky(k_uu, lower=True)
+    v = solve_triangular(l_u, k_uf, lower=True)  # (M, N)
+    lam = np.maximum(s2 - np.sum(v * v, axis=0), 0.0) + n2  # (N,)
+    vl = v / lam  # V Lambda^-1
+    a_mat = np.eye(m) + vl @ v.T
+    l_a = cholesky(a_mat, lower=True)
+    a = solve_triangular(l_u.T, cho_solve((l_a, True), vl @ t), lower=False)
+    evals, evecs = eigh(a_mat)
+    c = evecs * np.sqrt(np.maximum(1.0 - 1.0 / evals, 0.0))  # I - A^-1 = C C^T
+    r = c.T @ solve_triangular(l_u, np.eye(m), lower=True)
+    return a, r
+
+
+class SparsePredictor:
+    """The FITC posterior of a :class:`ResidualGP` (module docstring), with the interface of
+    :class:`learning.predictor.ResidualPredictor` (``mean``, ``predict``, ``mean_and_grad``,
+    ``mean_grad_roll``, ``predict_batch``). ``inducing`` (3, M) indices into the training set,
+    default the model's greedy-variance subset of M = ``n_inducing`` points per output."""
+
+    variance_mode = "sparse"
+
+    def __init__(
+        self,
+        model: ResidualGP,
+        n_inducing: int = DEFAULT_SUBSET,
+        inducing: np.ndarray | None = None,
+    ) -> None:
+        self.model = model
+        self.feature_set: FeatureSet = get_feature_set(model.feature_set)
+        n, d = model.x_train.shape
+        self.n_train, self.dim = n, d
+        self.output_names: tuple[str, ...] = TARGET_NAMES
+        if inducing is None:
+            sub = (
+                model.subset
+                if (model.subset is not None and model.subset.size == min(n_inducing, n - 1))
+                else None
+            )
+            inducing = (
+                sub if sub is not None else subset_factors(model, min(n_inducing, n - 1))
+            ).idx
+        self.inducing = np.asarray(inducing, dtype=np.int64)
+        self.n_inducing = self.inducing.shape[1]
+        self._x_mean = model.x_mean.copy()
+        self._inv_x_scale = 1.0 / model.x_scale
+        self._y_mean = model.y_mean.copy()
+        self._y_scale = model.y_scale.copy()
+        self._var_scale = self._y_scale**2
+        self._s2 = model.signal_variance.copy()
+        self.noise_variance = model.noise_variance_physical()
+        x = np.ascontiguousarray(model.x_train)
+        w = 1.0 / model.length_scales**2  # (3, d)
+        self._w = w
+        targets = self._targets(model, x, w)
+        m = self.n_inducing
+        self._U = np.stack([x[self.inducing[o]] for o in range(3)])  # (3, M, d)
+        self._a_s2 = np.empty((3, m))
+        self._R_s2: list[np.ndarray] = []
+        for o in range(3):
+            n2 = float(model.noise_variance[o] + model.jitter)
+            a, r = fitc_factors(x, targets[o], self._U[o], w[o], float(self._s2[o]), n2)
+            self._a_s2[o] = a * self._s2[o]  # folds s2 in: k_u = s2 e
+            # rows of R with 1 - 1/lambda_A ~ 0 (directions no data reach) add nothing
+            keep = np.sum(r * r, axis=1) > 1e-12 * np.max(np.sum(r * r, axis=1))
+            # float64: var = s2 - |R k|^2 cancels to the posterior variance, which can be 1e-8 of
+            # the prior where the data are dense; single precision would round it to 0 or 5e-8 s2
+            self._R_s2.append(np.ascontiguousarray(r[keep] * self._s2[o]))
+        # stacked (3M, d) U W_o and 1/2 |u|^2_W_o: one product gives all three outputs' kernels
+        self._UW = np.ascontiguousarray(np.concatenate([self._U[o] * w[o] for o in range(3)]))
+        self._half_uwu = np.concatenate(
+            [0.5 * np.sum(self._U[o] ** 2 * w[o], axis=1) for o in range(3)]
+        )
+        self._half_w = 0.5 * w
+        self._roll_jac = self.feature_set.roll_jacobian()
+
+    @property
+    def lowrank_rank(self) -> tuple[int, int, int]:
+        """Inducing points per output (the rank of the sparse posterior)."""
+        return (self.n_inducing,) * 3
+
+    @staticmethod
+    def _targets(model: ResidualGP, x: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """The standardised training targets t_o = K_o alpha_o (3, N)."""
+        out = np.empty_like(model.alpha)
+        for o in range(3):
+            k = model.signal_variance[o] * _kernel_unscaled(x, x, w[o])
+            k[np.diag_indices_from(k)] += model.noise_variance[o] + model.jitter
+            out[o] = k @ model.alpha[o]
+        return out
+
+    # -- core -----------------------------------------------------------------------------
+    def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Standardised queries Zq (n, d) and unscaled kernels E (3, M, n) at the inducing inputs."""
+        Zq = (X - self._x_mean) * self._inv_x_scale
+        n_q = Zq.shape[0]
+        m = self.n_inducing
+        arg = (self._UW @ Zq.T).reshape(3, m, n_q)
+        arg -= self._half_uwu.reshape(3, m, 1)
+        arg -= ((Zq * Zq) @ self._half_w.T).T[:, None, :]
+        np.minimum(arg, 0.0, out=arg)
+        return Zq, np.exp(arg, out=arg)
+
+    def _mean(self, E: np.ndarray) -> np.ndarray:
+        return np.matmul(self._a_s2[:, None, :], E)[:, 0, :].T * self._y_scale + self._y_mean
+
+    def _mean_grad(self, E: np.ndarray, Zq: np.ndarray) -> np.ndarray:
+        """d mean / d features (n, 3, d)."""
+        g = np.empty((Zq.shape[0], 3, self.dim))
+        for o in range(3):
+            coef = E[o] * self._a_s2[o][:, None]  # (M, n)
+            g[:, o, :] = (coef.T @ self._U[o] - coef.sum(axis=0)[:, None] * Zq) * self._w[o]
+        return g * (self._y_scale[None, :, None] * self._inv_x_scale[None, None, :])
+
+    # -- public ---------------------------------------------------------------------------
+    def mean(self, features: np.ndarray) -> np.ndarray:
+        X, single = as_query_block(features, self.dim)
+        m = self._mean(self._kernel(X)[1])
+        return m[0] if single else m
+
+    def predict(self, features: np.ndarray, *, include_noise: bool = False, mean_grad: bool = False,
+                variance_grad: bool = False) -> Prediction:  # fmt: skip
+        """Mean and latent variance (+ the noise if ``include_noise``); ``variance_grad`` is
+        not offered by the sparse posterior (the controller never asks it)."""
+        if variance_grad:
+            raise NotImplementedError("the sparse posterior has no variance gradient")
+        X, single = as_query_block(features, self.dim)
+        Zq, E = self._kernel(X)
+        mean = self._mean(E)
+        n_q = E.shape[2]
+        quad = np.empty((3, n_q))
+        for o in range(3):  # one BLAS product per output (numpy's stacked matmul loops slowly)
+            if n_q == 1:  # a matrix-vector product: half the time of the (M, 1) matrix one
+                q1 = self._R_s2[o] @ E[o, :, 0]
+                quad[o, 0] = float(q1 @ q1)
+            else:
+                q = self._R_s2[o] @ E[o]
+                quad[o] = np.einsum("mq,mq->q", q, q)
+        var = np.maximum(self._s2[:, None] - quad, 0.0).T * self._var_scale
+        if include_noise:
+            var = var + self.noise_variance
+        mg = self._mean_grad(E, Zq) if mean_grad else None
+        if single:
+            return Prediction(mean[0], var[0], None if mg is None else mg[0], None)
+        return Prediction(mean, var, mg, None)
+
+    def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
+        return self.predict(horizon_block(features, self.dim), **kwargs)
+
+    def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X, single = as_query_block(features, self.dim)
+        Zq, E = self._kernel(X)
+        mean, g = self._mean(E), self._mean_grad(E, Zq)
+        return (mean[0], g[0]) if single else (mean, g)
+
+    def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
+        _, g = self.mean_and_grad(features)
+        return g @ self._roll_jac

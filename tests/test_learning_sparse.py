@@ -1,0 +1,81 @@
+"""The FITC sparse posterior (learning.sparse): exact when the inducing set is the data,
+a proper posterior otherwise, calibrated on held-out data, gradients that match finite
+differences."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learning.dataset import synthetic_dataset
+from learning.gp import GPConfig, ResidualGP, fit_dataset
+from learning.predictor import ResidualPredictor
+from learning.sparse import SparsePredictor
+
+
+@pytest.fixture(scope="module")
+def model() -> ResidualGP:
+    ds = synthetic_dataset(300, 2, noise_std=(0.02, 0.02, 0.05))
+    return fit_dataset(ds, GPConfig(max_points=300, holdout_fraction=0.0, seed=2)).model
+
+
+def test_all_points_inducing_is_the_exact_posterior(model: ResidualGP) -> None:
+    X = synthetic_dataset(80, 9).features
+    exact = ResidualPredictor(model).predict(X)
+    idx = np.tile(np.arange(model.n_train), (3, 1))
+    full = SparsePredictor(model, inducing=idx).predict(X)
+    scale = np.sqrt(model.signal_variance_physical())
+    np.testing.assert_allclose(full.mean, exact.mean, atol=1e-4 * scale.max())
+    np.testing.assert_allclose(full.variance, exact.variance, atol=1e-4 * scale.max() ** 2)
+
+
+def test_sparse_variance_is_a_posterior_variance(model: ResidualGP) -> None:
+    X = synthetic_dataset(200, 5).features
+    sp = SparsePredictor(model, n_inducing=60)
+    got = sp.predict(X)
+    prior = model.signal_variance_physical()
+    assert np.all(got.variance >= 0.0)
+    assert np.all(got.variance <= prior * (1 + 1e-6))
+    # far from every datum the posterior returns to the prior mean and variance
+    far = np.full((1, model.x_train.shape[1]), 1e3) * model.x_scale + model.x_mean
+    p = sp.predict(far[0])
+    np.testing.assert_allclose(p.variance, prior, rtol=1e-6)
+    np.testing.assert_allclose(p.mean, model.y_mean, atol=1e-9)
+
+
+def test_sparse_coverage_on_held_out_data(model: ResidualGP) -> None:
+    ds = synthetic_dataset(400, 11, noise_std=(0.02, 0.02, 0.05))
+    sp = SparsePredictor(model, n_inducing=80)
+    pred = sp.predict(ds.features, include_noise=True)
+    inside = np.abs(ds.targets - pred.mean) <= 2.0 * np.sqrt(pred.variance)
+    coverage = inside.mean(axis=0)
+    assert np.all(coverage >= 0.85) and np.all(coverage <= 1.0), coverage
+    # and the mean explains most of the held-out variance (it is a fit, not the prior)
+    resid = np.var(ds.targets - pred.mean, axis=0)
+    assert np.all(resid < 0.5 * np.var(ds.targets, axis=0))
+
+
+def test_sparse_mean_gradient_matches_finite_difference(model: ResidualGP) -> None:
+    sp = SparsePredictor(model, n_inducing=60)
+    x = synthetic_dataset(1, 4).features[0]
+    _, g = sp.mean_and_grad(x)
+    eps = 1e-5 * model.x_scale
+    num = np.stack(
+        [(sp.mean(x + e) - sp.mean(x - e)) / (2 * e[i]) for i, e in enumerate(np.diag(eps))], axis=1
+    )
+    np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-7 * np.abs(g).max())
+
+
+def test_batch_equals_single_queries(model: ResidualGP) -> None:
+    sp = SparsePredictor(model, n_inducing=60)
+    X = synthetic_dataset(15, 6).features
+    batch = sp.predict_batch(X)
+    singles = [sp.predict(x) for x in X]
+    np.testing.assert_allclose(
+        batch.mean, np.stack([s.mean for s in singles]), rtol=1e-8, atol=1e-9
+    )
+    np.testing.assert_allclose(
+        batch.variance, np.stack([s.variance for s in singles]), rtol=1e-5, atol=1e-9
+    )
+    with pytest.raises(ValueError, match="features"):
+        sp.predict(np.zeros(3))
