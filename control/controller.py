@@ -149,7 +149,7 @@ class SkiStuntController:
         margin_m, h_margin, roll_margin_h, roll_max = self._margins(sig)
 
         # guidance: phase, speed, nominal plan (line 4)
-        g, gs = self.guidance.step(phase_state, obs, ref, float(lateral @ n_vec), margin_m)
+        g, gs = self.guidance.step(phase_state, obs, ref, float(lateral @ n_vec), margin_m, float(mu[2]))
         # safe planner: the CBF-MPC (line 5)
         sp, sps = self.safe_planner.step(
             st.safe_planner, obs, g, lateral, float(mu[2]), st.balance.bem_offset, margin_m, h_margin

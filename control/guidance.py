@@ -46,9 +46,14 @@ from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
 Phase = Literal["four-wheel", "initiate", "balance"]
 
 LINE_TARGET_TOLERANCE = 1.0  # [m] a line's planning target is only a point to pass
+GOAL_PLAN_FRACTION = 0.5  # a goal is planned to within this fraction of its tolerance
 ROLLOUT_WINDOW = 8  # path samples searched per predicted step (0.05 s of plan each)
 CHORD_CLEARANCE = 0.5  # [m] a line target past an obstacle's chord lies this much beyond it
 FOUR_WHEEL_ROLL_MARGIN = math.radians(2.0)  # [rad] a roll within this of -phi_G is on four wheels
+LEAN_OFFSET_TAU = 2.0  # [s] low-pass of the lean-offset estimate (a few turns' worth)
+LEAN_OFFSET_STEADY_RATE = math.radians(5.0)  # [rad/s] estimated only while the roll is this steady
+LEAN_OFFSET_MAX = math.radians(2.0)  # [rad] bound of the estimate
+LEAN_OFFSET_STEP = math.radians(0.1)  # [rad] plans see it in these steps (their cache keys)
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
@@ -64,6 +69,7 @@ class GuidanceState:
     lift_speed_held: float | None = None  # [m/s] speed command frozen at lift-off
     speed_cmd: float | None = None  # [m/s] last speed command (the braking limit)
     relift: bool = False  # back on four wheels after a fall: the next lift is a sharp turn
+    lean_offset: float = 0.0  # [rad] the roll this truck needs beyond the model's for its turns
 
 
 @dataclass(frozen=True)
@@ -163,15 +169,20 @@ class Guidance:
                 return gs
             # fallen back onto four wheels (slowed too far, or pushed): get up again, by a sharp
             # turn whatever the first initiation was (there is one ramp, and it is behind)
-            return GuidanceState(phase="four-wheel", speed_cmd=gs.speed_cmd, relift=True)
+            return GuidanceState(phase="four-wheel", speed_cmd=gs.speed_cmd, relift=True, lean_offset=gs.lean_offset)
         if obs.roll >= ini.handover_roll:
             return replace(gs, phase="balance", path=None, replan_at=-math.inf)
         kind = self._initiation_kind(gs)
         if gs.phase == "four-wheel" and kind == "sharp-turn" and (gs.relift or obs.t >= ini.start_s - 1e-9):
             ready = True
-            if self.cfg.guidance.guidance == "planner" and gs.path is not None:
-                point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
-                ready = gs.path.remaining_time(point) <= self.cfg.dt and obs.speed >= 0.95 * self.lift_entry_speed
+            if self.cfg.guidance.guidance == "planner":
+                # the turn begins where its approach ends (a relift has none yet: plan it first)
+                point = None if gs.path is None else gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
+                ready = (
+                    gs.path is not None and point is not None
+                    and gs.path.remaining_time(point) <= self.cfg.dt
+                    and obs.speed >= 0.95 * self.lift_entry_speed
+                )  # fmt: skip
             if ready:
                 return replace(gs, phase="initiate", initiate_t0=obs.t)
         return gs
@@ -205,13 +216,16 @@ class Guidance:
     # ------------------------------------------------------------------ step
     def step(
         self, gs: GuidanceState, obs: TruckState, ref: Reference, lateral_accel: float = 0.0,
-        margin_m: float = 0.0,
+        margin_m: float = 0.0, roll_residual: float = 0.0,
     ) -> tuple[GuidanceOutput, GuidanceState]:
         """One cycle. ``lateral_accel`` [m/s^2]: the learned planar residual normal to the
         heading (left > 0), which the nominal yaw rate cancels; ``margin_m`` [m]: the barrier's
-        sigma margin this cycle (plans keep clear of it too)."""
+        sigma margin this cycle (plans keep clear of it too); ``roll_residual`` [rad/s^2]: the
+        learned roll residual at the state (the lean-offset estimate's model)."""
         cfg = self.cfg
         gs = self.advance_phase(gs, obs)
+        if gs.phase == "balance":
+            gs = self._estimate_lean_offset(gs, obs, roll_residual)
         kind = self._initiation_kind(gs)
         margin_q = round(margin_m, 1)  # plans see the margin in 0.1 m steps (their cache keys)
         if margin_q != self._disc_margin:
@@ -228,7 +242,8 @@ class Guidance:
             if phase == "balance":
                 gs, replanned, plan_ms = self._maybe_replan(gs, obs, ref)
             elif phase == "four-wheel" and kind == "sharp-turn":
-                gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref)
+                # a first approach (a relift's) ranks its best exits by planning from them
+                gs, replanned, plan_ms = self._maybe_plan_approach(gs, obs, ref, refine=gs.path is None)
         if phase == "four-wheel" and kind == "ramp" and gs.path is None and self.ramp is not None:
             gs = replace(gs, path=self._ramp_path(obs))
         if phase == "four-wheel" and kind == "sharp-turn" and ref.kind == "free" and gs.path is None and planner_kind:
@@ -351,14 +366,41 @@ class Guidance:
         return -math.inf, False
 
     # ------------------------------------------------------------------ planning
-    def _turns_now(self, obs: TruckState) -> TurnSet:
-        """The turn set plans use: on the band less ``planner.roll_margin`` each side, with the
-        learned roll residual balanced at its edges at this speed and heading
-        (``control.turns``; the nominal one without a GP)."""
+    def _estimate_lean_offset(self, gs: GuidanceState, obs: TruckState, roll_residual: float) -> GuidanceState:
+        """Low-pass estimate of delta = roll - roll_model(a): how much more roll this truck
+        holds than the model (with the GP's roll residual) says its turn a = v r needs,
+        roll_model = atan(-(a + mu / K2) / g) (``control.turns``, small-angle in the mu term).
+        A randomised CoM or a phi_G error shifts the balance by a degree: against the twin's
+        +3.5 deg right side that is a third of the turn. Estimated only while the roll is
+        steady (the relation is the steady one) and the truck is at two-wheel speeds."""
+        if abs(obs.roll_rate) > LEAN_OFFSET_STEADY_RATE or obs.speed < 0.9 * self.cfg.turns.min_speed_two_wheel:
+            return gs
+        k2 = self.p.mass * self.p.l_g / self.p.roll_inertia
+        a = obs.speed * obs.yaw_rate
+        roll_model = math.atan(-(a + roll_residual / k2) / self.p.gravity)
+        err = obs.roll - roll_model
+        est = gs.lean_offset + self.cfg.dt / LEAN_OFFSET_TAU * (err - gs.lean_offset)
+        return replace(gs, lean_offset=min(max(est, -LEAN_OFFSET_MAX), LEAN_OFFSET_MAX))
+
+    def _planning_band(self, lean_offset: float) -> RollBand:
+        """The plan band as the model sees this truck: at roll phi it turns like the model at
+        phi - delta. Only narrowed (like the GP's correction, ``two_wheel_turns``): a wrong
+        estimate may cost a plan time, never ask a turn the model says the truck cannot make."""
+        d = round(lean_offset / LEAN_OFFSET_STEP) * LEAN_OFFSET_STEP
+        b = self.plan_band
+        return RollBand(b.lo - min(d, 0.0), b.hi - max(d, 0.0))
+
+    def _turns_now(self, obs: TruckState, lean_offset: float = 0.0) -> TurnSet:
+        """The turn set plans use: on the band less ``planner.roll_margin`` each side, as this
+        truck turns (``_planning_band``), with the learned roll residual balanced at its edges
+        at this speed and heading (``control.turns``; the nominal one without a GP)."""
+        band = self._planning_band(lean_offset)
         if isinstance(self.residual, ZeroResidual):
-            return self.plan_turns
+            if band == self.plan_band:
+                return self.plan_turns
+            return two_wheel_turns(self.p, band, self.cfg.turns, self.cfg.steering)
         v = max(obs.speed, self.cfg.turns.min_speed_two_wheel)
-        edges = np.array([self.plan_band.lo, self.plan_band.hi])
+        edges = np.array([band.lo, band.hi])
         steer = np.arctan(
             -self.p.gravity * np.tan(edges) / (v * v) * self.p.wheelbase * np.cos(edges + self.p.phi_g)
         )
@@ -369,7 +411,7 @@ class Guidance:
         )
         mu = self.residual.predict(q, variance=False, roll_gradient=False).mean[:, 2]
         return two_wheel_turns(
-            self.p, self.plan_band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
+            self.p, band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
         )
 
     def _planner_for(self, turns: TurnSet, v_max: float) -> LatticePlanner:
@@ -383,6 +425,12 @@ class Guidance:
                 self._planners.clear()
             self._planners[key] = pl
         return pl
+
+    def _goal_target(self, ref: Reference) -> PlanTarget:
+        """A goal's planning target: the goal within half its tolerance. The truck follows a
+        plan within ``replan_offset`` of it, so a plan that only grazed the tolerance circle
+        would miss it as often as not (and loop back)."""
+        return PlanTarget(ref.goal[0], ref.goal[1], GOAL_PLAN_FRACTION * ref.tolerance)
 
     def _line_target(self, x: float, y: float, ref: Reference) -> tuple[PlanTarget, float]:
         """A line's planning target: the point ``planner.line_lookahead_s`` x its speed past the
@@ -426,13 +474,13 @@ class Guidance:
             off = abs(point.offset) > pc.replan_offset or abs(point.yaw_error) > pc.replan_heading
         if not (due or off):
             return gs, False, 0.0
-        turns = self._turns_now(obs)
+        turns = self._turns_now(obs, gs.lean_offset)
         v_max = ref.speed
         if ref.kind == "line":
             target, _ = self._line_target(obs.x, obs.y, ref)
             v_max = self._line_speed(obs, ref)
         else:
-            target = PlanTarget(ref.goal[0], ref.goal[1], ref.tolerance)
+            target = self._goal_target(ref)
         planner = self._planner_for(turns, v_max)
         # the lean says where the turn is heading (the BEM): a truck recovering from a handover
         # at -25 deg keeps turning left while its roll comes up, whatever its yaw rate now
@@ -478,7 +526,7 @@ class Guidance:
             if ref.kind == "line":
                 target, _ = self._line_target(obs.x, obs.y, ref)
             else:
-                target = PlanTarget(ref.goal[0], ref.goal[1], ref.tolerance)
+                target = self._goal_target(ref)
 
             def estimate(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
                 return planner.estimate_time(x, y, yaw, v, target, self.discs)

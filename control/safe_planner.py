@@ -150,9 +150,16 @@ class SafePlanner:
             brake = min(float(plan[0, 0] - u_nom[0, 0]), 0.0) / cfg.guidance.speed_gain
             if brake < 0:
                 prev = st.speed_cmd if st.speed_cmd is not None else speed_cmd
-                # no floor: a truck the barrier slows below the two-wheel speeds may drop onto
-                # four wheels, which is safe; running into the obstacle is not
                 speed_cmd = max(speed_cmd + brake, prev - cfg.turns.brake_max * cfg.dt)
+                # Below the two-wheel speeds the truck drops onto four wheels: safe, but the
+                # stunt is lost. Brake that far only when the barriers' certificate needs it;
+                # braking the cost merely prefers (a turn the band cannot make at speed) stops
+                # at the floor.
+                floor = min(cfg.turns.min_speed_two_wheel, g.speed_cmd)
+                if g.phase == "balance" and speed_cmd < floor and not barriers_need_braking(
+                    data.G, data.h, plan, slacks, u_nom, mc.speed_band, len(self.obstacles) * h
+                ):  # fmt: skip
+                    speed_cmd = max(speed_cmd, min(floor, prev))
         out = SafePlan(
             plan=plan, speed_cmd=speed_cmd, u_yaw_last_plan=u_yaw_prev if st.have_plan else None,
             solved=solved, status=result.status, iterations=int(result.iterations),
@@ -162,3 +169,18 @@ class SafePlanner:
             plan=plan.copy() if solved else st.plan, have_plan=st.have_plan or solved, speed_cmd=speed_cmd
         )
         return out, new_state
+
+
+def barriers_need_braking(
+    G: np.ndarray, hv: np.ndarray, plan: np.ndarray, slacks: np.ndarray, u_nom: np.ndarray,
+    speed_band: float, n_rows: int,
+) -> bool:  # fmt: skip
+    """Does the barriers' certificate need the plan's braking beyond the speed band? The
+    obstacle rows are linear in the inputs (G z <= h, the first ``n_rows`` rows): with u_v
+    raised back to u_v,nom - speed_band and the same slacks, is any row violated?"""
+    if n_rows == 0:
+        return False
+    unbraked = plan.copy()
+    unbraked[:, 0] = np.maximum(plan[:, 0], u_nom[:, 0] - speed_band)
+    z = np.concatenate([unbraked.reshape(-1), slacks])
+    return bool(np.any(G[:n_rows] @ z > hv[:n_rows] + 1e-9))

@@ -172,3 +172,18 @@ def test_a_ramp_too_low_to_lift_the_truck_ends_the_run_as_an_initiation_timeout(
     s = rec.summary
     assert not s["success"] and s["failure_reason"] == "initiation-timeout"
     assert s["sim_s"] < spec.duration_s - 3.0
+
+
+def test_the_papers_band_on_the_twin_is_narrowed_to_the_training_wheel_and_succeeds(_run) -> None:
+    """roll_max = 10 deg lies past the training wheel's stop: the controller plans within the
+    band narrowed by the plant's stop, records it, and the truck never rides the outrigger."""
+    _, rec = _run("twin-obstacle", 5, "safety.roll_max_deg=10", "safety.roll_min_deg=-10")
+    s = rec.summary
+    lo, hi = s["roll_band_deg"]
+    stop = s["plant_roll_limits_deg"][1]
+    assert hi < stop < 10.0 and lo == pytest.approx(-10.0)
+    assert s["success"], s
+    assert s["training_wheel_s"] == 0.0
+    tr = rec.trajectory
+    up = tr["two_wheel"].astype(bool) & tr["phase_balance"].astype(bool)
+    assert tr["roll_target"][up].max() <= math.radians(hi) + 1e-9

@@ -1,0 +1,58 @@
+"""Guidance learns how this truck turns, and the safe planner brakes below the two-wheel
+speeds only for the barriers: the lean-offset estimate converges to a truck's balance
+offset and narrows only the side it weakens; braking the certificate does not need stops
+at the floor."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from control.config import ControllerConfig
+from control.guidance import Guidance, GuidanceState
+from control.params import TruckParams
+from control.safe_planner import barriers_need_braking
+from control.types import RollBand, TruckState
+
+P = TruckParams.paper_nominal()
+CFG = ControllerConfig()
+TWIN_BAND = RollBand(math.radians(-12.0), math.radians(3.5))
+
+
+def _steady_turn(t: float, speed: float, yaw_rate: float, offset: float) -> TruckState:
+    """A truck in a steady turn holding ``offset`` [rad] more roll than the nominal BEM."""
+    roll = math.atan(-speed * yaw_rate / P.gravity) + offset
+    return TruckState(t, 0.0, 0.0, 0.0, roll, 0.0, speed, 0.0, yaw_rate, speed, 0.0)
+
+
+def test_lean_offset_estimate_converges_and_narrows_the_weakened_side() -> None:
+    g = Guidance(P, CFG, TWIN_BAND, ())
+    gs = GuidanceState(phase="balance")
+    offset = math.radians(0.6)
+    for k in range(400):  # 8 s of a steady right turn at 1.5 m/s
+        gs = g._estimate_lean_offset(gs, _steady_turn(k * CFG.dt, 1.5, -0.3, offset), 0.0)
+    assert abs(gs.lean_offset - offset) < math.radians(0.05)
+    nominal = g._turns_now(_steady_turn(0.0, 1.5, -0.3, 0.0), 0.0)
+    learned = g._turns_now(_steady_turn(0.0, 1.5, -0.3, 0.0), gs.lean_offset)
+    assert learned.a_right < nominal.a_right  # a truck that needs more roll turns right less
+    assert learned.a_left == nominal.a_left  # and is never credited with a stronger left turn
+    # a truck in transient roll teaches nothing
+    moving = TruckState(0.0, 0.0, 0.0, 0.0, 0.05, 0.5, 1.5, 0.0, -0.3, 1.5, 0.0)
+    assert g._estimate_lean_offset(GuidanceState(phase="balance"), moving, 0.0).lean_offset == 0.0
+
+
+def test_braking_past_the_speed_band_is_needed_only_where_a_barrier_row_binds() -> None:
+    h = 3
+    plan = np.array([[-1.0, 0.1]] * h)  # braking 1 m/s^2 below the nominal u_v = 0
+    u_nom = np.zeros((h, 2))
+    slacks = np.zeros(h)
+    # one obstacle: psi_k + d psi_k / d u_v,0 * u_v,0 >= 0, written G z <= h
+    G = np.zeros((h, 2 * h + h))
+    G[:, 0] = 1.0  # more u_v (less braking) lowers psi
+    G[:, 2 * h :] = -np.eye(h)
+    loose = np.full(h, 5.0)  # the unbraked plan keeps psi >= 0: braking is the cost's choice
+    tight = np.full(h, -0.5)  # only a braked plan keeps psi >= 0
+    assert not barriers_need_braking(G, loose, plan, slacks, u_nom, 0.2, h)
+    assert barriers_need_braking(G, tight, plan, slacks, u_nom, 0.2, h)
+    assert not barriers_need_braking(G[:0], loose[:0], plan, slacks[:0], u_nom, 0.2, 0)
