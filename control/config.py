@@ -159,6 +159,7 @@ class MpcConfig:
     w_input: tuple[float, float] = param((5.0, 5.0), "", "W2 on u_s - u_nom (paper)", ge=0.0)
     speed_band: float = param(0.2, "m/s^2", "the MPC may change u_v this much from the speed loop's", ge=0.0)
     brake_band: float = param(1.3, "m/s^2", "... and brake this much more; that braking is applied to the speed command (0: the paper's constant speed)", ge=0.0)
+    emergency_brake_band: float = param(2.5, "m/s^2", "... and this much more where the obstacle barriers' certificate needs it: the truck may drop onto four wheels, which is safe, where running on would not be (0: off)", ge=0.0)
     backend: MpcBackend = param("clarabel", "", '"clarabel": the condensed QP through Clarabel directly; "cvxpy": the same QP through cvxpy Parameters')
 
 

@@ -5,9 +5,10 @@ previous plan shifted by one step).
 
 The barriers see every obstacle grown by the body's reach (``footprint_radius``) and by the
 GP's uncertainty margin (DESIGN 2 item 8). The planned u_v may fall up to ``brake_band``
-below the speed loop's; that braking is applied to the speed command (v_cmd + (u_v -
-u_v,nom) / speed_gain), within the braking limit, so a barrier can slow the truck where no
-turn clears.
+below the speed loop's, and ``emergency_brake_band`` further where the barriers' certificate
+needs it; that braking is applied to the speed command (v_cmd + (u_v - u_v,nom) /
+speed_gain), within the braking limit (raised by the emergency band when it is used), so a
+barrier can slow the truck where no turn clears.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ class SafePlanner:
             accel_offset=np.tile(lateral, (h, 1)), roll_model=roll_model, obstacles=mpc_obs,
             gains=self.gains, w_state=np.array(mc.w_state), w_input=np.array(mc.w_input),
             slack_weight=cfg.barriers.slack_weight, roll_band=(band.lo, band.hi),
-            speed_band=mc.speed_band, brake_band=mc.brake_band, u_yaw_prev=u_yaw_prev,
+            speed_band=mc.speed_band, brake_band=mc.brake_band + mc.emergency_brake_band, u_yaw_prev=u_yaw_prev,
             u_yaw_step_max=p.gravity * cfg.turns.plan_roll_rate_max * cfg.dt / speed,
         )  # fmt: skip
         data, lin = build_mpc_qp(problem)
@@ -146,18 +147,24 @@ class SafePlanner:
             plan = u_bar
             slacks = np.zeros(len(self.obstacles) * h)
         speed_cmd = g.speed_cmd
-        if mc.brake_band > 0 and solved:
-            brake = min(float(plan[0, 0] - u_nom[0, 0]), 0.0) / cfg.guidance.speed_gain
+        if mc.brake_band + mc.emergency_brake_band > 0 and solved:
+            n_rows = len(self.obstacles) * h
+            # Braking is graded by need. Within brake_band it is the MPC's to choose; past it,
+            # and below the two-wheel speeds (the truck drops onto four wheels: safe, but the
+            # stunt is lost), only where the barriers' certificate needs it (a turn the band
+            # cannot make at speed is the cost's preference, not a need).
+            emergency = mc.emergency_brake_band > 0 and barriers_need_braking(
+                data.G, data.h, plan, slacks, u_nom, mc.speed_band + mc.brake_band, n_rows
+            )  # fmt: skip
+            room = mc.speed_band + mc.brake_band + (mc.emergency_brake_band if emergency else 0.0)
+            brake = min(max(float(plan[0, 0] - u_nom[0, 0]), -room), 0.0) / cfg.guidance.speed_gain
             if brake < 0:
                 prev = st.speed_cmd if st.speed_cmd is not None else speed_cmd
-                speed_cmd = max(speed_cmd + brake, prev - cfg.turns.brake_max * cfg.dt)
-                # Below the two-wheel speeds the truck drops onto four wheels: safe, but the
-                # stunt is lost. Brake that far only when the barriers' certificate needs it;
-                # braking the cost merely prefers (a turn the band cannot make at speed) stops
-                # at the floor.
+                limit = cfg.turns.brake_max + (mc.emergency_brake_band if emergency else 0.0)
+                speed_cmd = max(speed_cmd + brake, prev - limit * cfg.dt)
                 floor = min(cfg.turns.min_speed_two_wheel, g.speed_cmd)
                 if g.phase == "balance" and speed_cmd < floor and not barriers_need_braking(
-                    data.G, data.h, plan, slacks, u_nom, mc.speed_band, len(self.obstacles) * h
+                    data.G, data.h, plan, slacks, u_nom, mc.speed_band, n_rows
                 ):  # fmt: skip
                     speed_cmd = max(speed_cmd, min(floor, prev))
         out = SafePlan(
@@ -175,9 +182,10 @@ def barriers_need_braking(
     G: np.ndarray, hv: np.ndarray, plan: np.ndarray, slacks: np.ndarray, u_nom: np.ndarray,
     speed_band: float, n_rows: int,
 ) -> bool:  # fmt: skip
-    """Does the barriers' certificate need the plan's braking beyond the speed band? The
-    obstacle rows are linear in the inputs (G z <= h, the first ``n_rows`` rows): with u_v
-    raised back to u_v,nom - speed_band and the same slacks, is any row violated?"""
+    """Does the barriers' certificate need the plan's braking beyond ``speed_band`` [m/s^2]
+    below u_v,nom? The obstacle rows are linear in the inputs (G z <= h, the first ``n_rows``
+    rows): with u_v raised back to u_v,nom - speed_band and the same slacks, is any row
+    violated?"""
     if n_rows == 0:
         return False
     unbraked = plan.copy()

@@ -133,6 +133,7 @@ randomize = true
         "runs": len(outcomes),
         "seeds": [first_seed, first_seed + seeds - 1],
         "turn_deg_range": [math.degrees(min(o["turn"] for o in outcomes)), math.degrees(max(o["turn"] for o in outcomes))],
+        "turn_deg_std": math.degrees(statistics.pstdev(o["turn"] for o in outcomes)),
         "reproduce": f"skistunt characterise lift --plant {plant} --seeds {seeds} --seed {first_seed}",
         "model": model,
     }
