@@ -98,7 +98,7 @@ class Balance:
                 # has slowed would fall onto four wheels): the band at speed
                 lo, hi = self.turns.lean_limits(max(obs.speed, 0.1), p.gravity)
                 band = RollBand(max(band.lo, min(lo, band.hi - 1e-6)), min(band.hi, max(hi, band.lo + 1e-6)))
-            if bc.bem_yaw_ki > 0:
+            if bc.integral and bc.bem_yaw_ki > 0:
                 st = self._yaw_integral(st, obs, roll_e, u_yaw_last_plan, band, speed)
                 roll_e += st.bem_yaw_corr
             roll_e = band.clip(roll_e)
@@ -150,7 +150,7 @@ class Balance:
 
     def _roll_integral(self, st: BalanceState, err: float) -> BalanceState:
         bc = self.cfg.balance
-        if bc.roll_ki <= 0:
+        if not bc.integral or bc.roll_ki <= 0:
             return st
         if abs(err) < bc.roll_ki_band:
             lim = bc.roll_ki_limit / bc.roll_ki

@@ -186,6 +186,7 @@ class BarrierConfig:
 class BalanceConfig:
     """BEM (eq 19-20) and roll law (eq 21), with two integral terms the paper does not have."""
 
+    integral: bool = param(True, "", "the integral and adaptive terms the paper does not have (roll_ki, bem_yaw_ki, guidance's lean-offset estimate); false: the paper's controller, the GP its only correction")
     kp: float = param(35.0, "1/s^2", "roll law P gain (paper)", ge=0.0)
     kd: float = param(12.0, "1/s", "roll law D gain: 12 ~ 2 sqrt(kp) is critically damped; the paper's 20 is overdamped (the roll trails the BEM by ~0.5 s)", ge=0.0)
     gain_schedule_speed: float = param(0.0, "m/s", "> 0 scales kp, kd by (v / this)^2 below it", ge=0.0)
@@ -220,6 +221,21 @@ class LearningConfig:
     gp_input_iterations: int = param(0, "", "fixed-point steps for the GP term's steer dependence in the roll law", ge=0)
     gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt')
     gp_planar: bool = param(True, "", "the GP's lateral planar mean in the prediction and the nominal law")
+
+
+PresetName = Literal["project", "paper"]
+
+# A preset is a set of defaults a scenario's own [controller] keys override. "paper": the
+# controller of Sec. IV-A as printed: gamma = [1, 1.5] (complex poles), kd = 20, the variance
+# margin sigma^2 off h, no integral terms, the BEM by gradient descent (alpha = 0.05,
+# eps = 0.005, the fields' defaults).
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "project": {},
+    "paper": {
+        "barriers": {"cbf_gains": "paper", "margin": "paper"},
+        "balance": {"kd": 20.0, "integral": False, "bem_method": "gradient"},
+    },
+}
 
 
 SECTIONS: tuple[str, ...] = (
@@ -259,6 +275,16 @@ class ControllerConfig:
     @property
     def horizon(self) -> int:
         return self.mpc.horizon
+
+    @staticmethod
+    def preset(name: str) -> ControllerConfig:
+        """The defaults of preset ``name`` (``PRESETS``)."""
+        if name not in PRESETS:
+            raise ValueError(f"unknown controller preset {name!r}: expected one of {', '.join(PRESETS)}")
+        base = ControllerConfig()
+        return base.replace(
+            **{sec: dataclasses.replace(getattr(base, sec), **kw) for sec, kw in PRESETS[name].items()}
+        )
 
     def replace(self, **sections: Any) -> ControllerConfig:
         """A copy with whole sections or ``dt`` replaced."""

@@ -373,6 +373,8 @@ class Guidance:
         A randomised CoM or a phi_G error shifts the balance by a degree: against the twin's
         +3.5 deg right side that is a third of the turn. Estimated only while the roll is
         steady (the relation is the steady one) and the truck is at two-wheel speeds."""
+        if not self.cfg.balance.integral:
+            return gs
         if abs(obs.roll_rate) > LEAN_OFFSET_STEADY_RATE or obs.speed < 0.9 * self.cfg.turns.min_speed_two_wheel:
             return gs
         k2 = self.p.mass * self.p.l_g / self.p.roll_inertia

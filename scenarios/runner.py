@@ -27,6 +27,7 @@ from control.turns import usable_roll_band
 from control.types import RollBand
 from scenarios import metrics, plots, recording, results
 from scenarios.spec import (
+    PRESET_KEY,
     ScenarioError,
     ScenarioSpec,
     controller_config,
@@ -336,6 +337,8 @@ def _run_scenario(
         summary["cbf_gains"] = ctl.obs_gains.source
         summary["margin"] = cfg.barriers.margin
         summary["kp"], summary["kd"] = cfg.balance.kp, cfg.balance.kd
+        summary["preset"] = spec.controller.get(PRESET_KEY, "project")
+        summary["integral"] = cfg.balance.integral
         summary["footprint_radius_m"] = cfg.barriers.footprint_radius
         summary["guidance"] = cfg.guidance.guidance
         summary["roll_band_deg"] = list(band.used.degrees())

@@ -87,6 +87,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from control.config import (
+    PRESETS,
     SECTIONS,
     ControllerConfig,
     InitiationConfig,
@@ -128,6 +129,8 @@ def _controller_file_fields() -> dict[str, tuple[str, schema.FileField]]:
 
 
 CONTROLLER_KEYS = _controller_file_fields()
+# [controller] preset = "paper" | "project": the defaults the other keys override
+PRESET_KEY = "preset"
 # the MPC horizon's bound, from its field (control.config.MpcConfig.horizon)
 MAX_HORIZON = int(CONTROLLER_KEYS["horizon"][1].bounds["le"])
 SAFETY_FIELDS = schema.file_fields(SafetyConfig)
@@ -616,6 +619,8 @@ def _controller_kwargs(controller: dict[str, Any], ctx: _Ctx) -> dict[str, dict[
     names = {ff.name: (sec, ff) for sec, ff in CONTROLLER_KEYS.values()}
     for key, value in controller.items():
         full = f"controller.{key}"
+        if key == PRESET_KEY:
+            continue
         base = key.removesuffix("_deg_s").removesuffix("_deg")
         hint_text = _RESERVED_CONTROLLER.get(key) or _RESERVED_CONTROLLER.get(base)
         if hint_text:
@@ -632,13 +637,21 @@ def _controller_kwargs(controller: dict[str, Any], ctx: _Ctx) -> dict[str, dict[
     return out
 
 
+def controller_preset(controller: dict[str, Any], ctx: _Ctx) -> str:
+    """``[controller] preset`` (``control.config.PRESETS``; default "project"), checked."""
+    name = controller.get(PRESET_KEY, "project")
+    if not isinstance(name, str) or name not in PRESETS:
+        ctx.fail(f"controller.{PRESET_KEY}", f"must be one of {', '.join(repr(k) for k in PRESETS)}, got {name!r}")
+    return name
+
+
 def controller_config(spec: ScenarioSpec, *, use_cbf: bool, use_gp: bool) -> ControllerConfig:
     """The ControllerConfig for ``spec`` (radians inside): ``[controller]`` keys by name into
     their sections, ``[safety]`` and ``[initiation]`` into theirs; ``use_cbf = False``
     (``--no-cbf``) turns off every barrier, obstacle and roll; ``use_gp`` the residual."""
     ctx = _Ctx(_where(spec))
     per_section = _controller_kwargs(spec.controller, ctx)
-    base = ControllerConfig()
+    base = ControllerConfig.preset(controller_preset(spec.controller, ctx))
     sections: dict[str, Any] = {}
     for section in SECTIONS:
         kw = per_section.get(section, {})
