@@ -1,7 +1,7 @@
 """Time the fast predictor on a model file, one BLAS thread, and measure the error of the
 approximate variances against the exact one::
 
-    python -m learning.bench MODEL.npz [--modes exact,lowrank,subset,sparse] [--queries 2000] [--json]
+    python -m learning.bench MODEL.npz [--modes exact,lowrank,subset,sparse] [--inducing M] [--queries 2000] [--json]
 
 Per mode: median wall time of one query (three outputs) for the mean, mean + latent
 variance, and mean + variance + d mean / d xi, and a horizon batch per point
@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from learning.io import LearningFileError, load_model
 from learning.predictor import ResidualPredictor, benchmark_predictor
-from learning.sparse import SparsePredictor
+from learning.sparse import DEFAULT_INDUCING, SparsePredictor
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,6 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("model")
     ap.add_argument("--modes", default="exact,lowrank,subset,sparse")
     ap.add_argument("--queries", type=int, default=2000)
+    ap.add_argument("--inducing", type=int, default=DEFAULT_INDUCING, help="inducing points per output of the sparse mode")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -43,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     for mode in args.modes.split(","):
         with threadpool_limits(limits=1):
             pred = (
-                SparsePredictor(model)
+                SparsePredictor(model, n_inducing=args.inducing)
                 if mode == "sparse"
                 else ResidualPredictor(model, variance=mode)  # type: ignore[arg-type]
             )

@@ -433,11 +433,14 @@ def _scale(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return mean, std
 
 
-def evaluate(model: ResidualGP, features: np.ndarray, targets: np.ndarray) -> HeldOutMetrics:
-    """Held-out metrics of ``model`` on ``features`` (M, d) and residual ``targets`` (M, 3)."""
+def evaluate(
+    model: ResidualGP, features: np.ndarray, targets: np.ndarray, predictor: Any = None
+) -> HeldOutMetrics:
+    """Held-out metrics of ``model`` on ``features`` (M, d) and residual ``targets`` (M, 3),
+    with its exact posterior or ``predictor`` (one of ``model``'s, e.g. the sparse one)."""
     from learning.predictor import ResidualPredictor  # predictor imports this module
 
-    pred = ResidualPredictor(model).predict(features, include_noise=True)
+    pred = (predictor or ResidualPredictor(model)).predict(features, include_noise=True)
     err = targets - pred.mean
     var = np.maximum(pred.variance, 1e-300)
     return HeldOutMetrics(

@@ -32,11 +32,15 @@ import numpy as np
 from scipy.linalg import cho_solve, cholesky, eigh, solve_triangular
 
 from learning.features import FeatureSet, get_feature_set
-from learning.gp import DEFAULT_SUBSET, ResidualGP
+from learning.gp import ResidualGP
 from learning.predictor import Prediction, as_query_block, horizon_block, subset_factors
 from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
+# M per output: on held-out twin data M = 150 scores as the exact posterior does (roll_dd
+# error cut 60 against 58 %, 2-sigma coverage 0.95-0.98), and a horizon of 15 queries
+# costs ~0.2 ms (the (M, M) products grow as M^2)
+DEFAULT_INDUCING = 150
 
 
 def _kernel_unscaled(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -79,7 +83,7 @@ class SparsePredictor:
     def __init__(
         self,
         model: ResidualGP,
-        n_inducing: int = DEFAULT_SUBSET,
+        n_inducing: int = DEFAULT_INDUCING,
         inducing: np.ndarray | None = None,
     ) -> None:
         self.model = model
@@ -88,14 +92,15 @@ class SparsePredictor:
         self.n_train, self.dim = n, d
         self.output_names: tuple[str, ...] = TARGET_NAMES
         if inducing is None:
-            sub = (
-                model.subset
-                if (model.subset is not None and model.subset.size == min(n_inducing, n - 1))
-                else None
-            )
+            m = min(n_inducing, n - 1)
+            # a greedy pivoted Cholesky's first m pivots are its m-point answer, so a file's
+            # stored subset of >= m points gives them without the (N, N) factorisation
+            sub = model.subset
             inducing = (
-                sub if sub is not None else subset_factors(model, min(n_inducing, n - 1))
-            ).idx
+                sub.idx[:, :m]
+                if sub is not None and sub.size >= m
+                else subset_factors(model, m).idx
+            )
         self.inducing = np.asarray(inducing, dtype=np.int64)
         self.n_inducing = self.inducing.shape[1]
         self._x_mean = model.x_mean.copy()
@@ -119,15 +124,28 @@ class SparsePredictor:
             self._a_s2[o] = a * self._s2[o]  # folds s2 in: k_u = s2 e
             # rows of R with 1 - 1/lambda_A ~ 0 (directions no data reach) add nothing
             keep = np.sum(r * r, axis=1) > 1e-12 * np.max(np.sum(r * r, axis=1))
-            # float64: var = s2 - |R k|^2 cancels to the posterior variance, which can be 1e-8 of
-            # the prior where the data are dense; single precision would round it to 0 or 5e-8 s2
+            # float64: var = s2 - |R k|^2 cancels to the posterior variance, and R = C^T L_u^-1
+            # has entries far larger than |R k| where K_uu is ill-conditioned (close inducing
+            # points): in single precision the round-off of the products alone moved a test
+            # GP's variances by up to 100 % of their value
             self._R_s2.append(np.ascontiguousarray(r[keep] * self._s2[o]))
-        # stacked (3M, d) U W_o and 1/2 |u|^2_W_o: one product gives all three outputs' kernels
-        self._UW = np.ascontiguousarray(np.concatenate([self._U[o] * w[o] for o in range(3)]))
-        self._half_uwu = np.concatenate(
-            [0.5 * np.sum(self._U[o] ** 2 * w[o], axis=1) for o in range(3)]
-        )
-        self._half_w = 0.5 * w
+        # One product gives all three outputs' kernel exponents: with the query row
+        # [z, z*z, 1] (2d + 1) and, per inducing point of output o, the row
+        # [u W_o, -w_o / 2, -|u|^2_W_o / 2], their product is -|z - u|^2_W_o / 2.
+        self._A = np.ascontiguousarray(
+            np.concatenate(
+                [
+                    np.column_stack(
+                        [
+                            self._U[o] * w[o],
+                            np.broadcast_to(-0.5 * w[o], self._U[o].shape),
+                            -0.5 * np.sum(self._U[o] ** 2 * w[o], axis=1),
+                        ]
+                    )
+                    for o in range(3)
+                ]
+            )
+        )  # (3M, 2d + 1)
         self._roll_jac = self.feature_set.roll_jacobian()
 
     @property
@@ -149,13 +167,9 @@ class SparsePredictor:
     def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Standardised queries Zq (n, d) and unscaled kernels E (3, M, n) at the inducing inputs."""
         Zq = (X - self._x_mean) * self._inv_x_scale
-        n_q = Zq.shape[0]
-        m = self.n_inducing
-        arg = (self._UW @ Zq.T).reshape(3, m, n_q)
-        arg -= self._half_uwu.reshape(3, m, 1)
-        arg -= ((Zq * Zq) @ self._half_w.T).T[:, None, :]
-        np.minimum(arg, 0.0, out=arg)
-        return Zq, np.exp(arg, out=arg)
+        arg = self._A @ np.column_stack([Zq, Zq * Zq, np.ones(Zq.shape[0])]).T
+        np.minimum(arg, 0.0, out=arg)  # squared distances are >= 0; clip round-off
+        return Zq, np.exp(arg, out=arg).reshape(3, self.n_inducing, Zq.shape[0])
 
     def _mean(self, E: np.ndarray) -> np.ndarray:
         return np.matmul(self._a_s2[:, None, :], E)[:, 0, :].T * self._y_scale + self._y_mean
@@ -181,17 +195,16 @@ class SparsePredictor:
         if variance_grad:
             raise NotImplementedError("the sparse posterior has no variance gradient")
         X, single = as_query_block(features, self.dim)
+        if X.shape[0] == 1 and not mean_grad:
+            mean1, var1 = self._predict_one(X[0], include_noise)
+            return Prediction(mean1, var1) if single else Prediction(mean1[None], var1[None])
         Zq, E = self._kernel(X)
         mean = self._mean(E)
         n_q = E.shape[2]
         quad = np.empty((3, n_q))
         for o in range(3):  # one BLAS product per output (numpy's stacked matmul loops slowly)
-            if n_q == 1:  # a matrix-vector product: half the time of the (M, 1) matrix one
-                q1 = self._R_s2[o] @ E[o, :, 0]
-                quad[o, 0] = float(q1 @ q1)
-            else:
-                q = self._R_s2[o] @ E[o]
-                quad[o] = np.einsum("mq,mq->q", q, q)
+            q = self._R_s2[o] @ E[o]
+            quad[o] = np.einsum("mq,mq->q", q, q)
         var = np.maximum(self._s2[:, None] - quad, 0.0).T * self._var_scale
         if include_noise:
             var = var + self.noise_variance
@@ -199,6 +212,23 @@ class SparsePredictor:
         if single:
             return Prediction(mean[0], var[0], None if mg is None else mg[0], None)
         return Prediction(mean, var, mg, None)
+
+    def _predict_one(self, x: np.ndarray, include_noise: bool) -> tuple[np.ndarray, np.ndarray]:
+        """(mean (3,), variance (3,)) of one query (d,): the sums of the batch path as
+        matrix-vector products (a (M, 1) matrix product costs twice as much here)."""
+        z = (x - self._x_mean) * self._inv_x_scale
+        arg = self._A @ np.concatenate([z, z * z, (1.0,)])
+        np.minimum(arg, 0.0, out=arg)
+        e = np.exp(arg, out=arg).reshape(3, self.n_inducing)
+        mean = np.einsum("om,om->o", self._a_s2, e) * self._y_scale + self._y_mean
+        quad = np.empty(3)
+        for o in range(3):
+            q = self._R_s2[o] @ e[o]
+            quad[o] = q @ q
+        var = np.maximum(self._s2 - quad, 0.0) * self._var_scale
+        if include_noise:
+            var = var + self.noise_variance
+        return mean, var
 
     def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
         return self.predict(horizon_block(features, self.dim), **kwargs)

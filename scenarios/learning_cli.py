@@ -451,7 +451,8 @@ def _train(argv: list[str]) -> int:
 
 
 # --------------------------------------------------------------------------- evaluate
-def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path | None = None):
+def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path | None = None,
+                      predictor: Any = None):  # fmt: skip
     """Metrics of ``model`` on ``ds`` re-targeted to the model's own nominal model and
     feature set: (``learning.gp.HeldOutMetrics``, the data set used)."""
     from control.params import TruckParams
@@ -460,7 +461,20 @@ def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path 
     params = TruckParams(**model.metadata.nominal_params) if model.metadata.nominal_params else None
     ds = _prepare(ds, model.feature_set, model.nominal_variant, params)
     ds = _usable(ds, keep_tw, path or Path("data"), 1)
-    return evaluate(model, ds.features, ds.targets), ds
+    return evaluate(model, ds.features, ds.targets, predictor), ds
+
+
+def _predictor(model: Any, kind: str, inducing: int | None) -> Any:
+    """The predictor ``skistunt evaluate --predictor`` names, on one BLAS thread."""
+    from threadpoolctl import threadpool_limits
+
+    from learning.predictor import ResidualPredictor
+    from learning.sparse import DEFAULT_INDUCING, SparsePredictor
+
+    with threadpool_limits(limits=1):
+        if kind == "sparse":
+            return SparsePredictor(model, n_inducing=inducing or DEFAULT_INDUCING)
+        return ResidualPredictor(model, variance=kind)  # type: ignore[arg-type]
 
 
 def _evaluate(argv: list[str]) -> int:
@@ -474,15 +488,23 @@ def _evaluate(argv: list[str]) -> int:
     ap.add_argument("data", metavar="DATA.npz")
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     ap.add_argument("--include-training-wheel", action="store_true")
+    ap.add_argument("--predictor", choices=("exact", "subset", "lowrank", "sparse"), default="exact",
+                    help="the posterior to score: the exact one, or the variance approximations "
+                    "and the sparse (FITC) posterior of learning.predictor / learning.sparse")  # fmt: skip
+    ap.add_argument("--inducing", type=_positive_int, default=None,
+                    help="inducing points per output of --predictor sparse")  # fmt: skip
     args = ap.parse_args(argv)
     model = load_model(Path(args.model))
+    predictor = _predictor(model, args.predictor, args.inducing)
     raw = load_dataset(Path(args.data))
     if model.metadata.model_hash and raw.model_hash and model.metadata.model_hash != raw.model_hash:
         print(f"note: {args.data} comes from another plant model than the GP's training data",
               file=sys.stderr)  # fmt: skip
-    m, ds = evaluate_model_on(model, raw, keep_tw=args.include_training_wheel, path=Path(args.data))
+    m, ds = evaluate_model_on(model, raw, keep_tw=args.include_training_wheel, path=Path(args.data),
+                              predictor=predictor)  # fmt: skip
     print(f"model {args.model}: {model.feature_set} features, {model.nominal_variant} nominal, "
-          f"N_train = {model.n_train}")  # fmt: skip
+          f"N_train = {model.n_train}; posterior: {args.predictor}"
+          f"{f' (M = {predictor.n_inducing})' if args.predictor == 'sparse' else ''}")  # fmt: skip
     print(f"data  {args.data}: {len(ds)} samples used ({len(raw) - len(ds)} training-wheel "
           f"samples left out)")  # fmt: skip
     print(f"{'output':8s} {'unit':8s} {'rmse nominal':>13s} {'rmse GP':>10s} {'cut':>6s} "

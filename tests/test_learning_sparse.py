@@ -79,3 +79,14 @@ def test_batch_equals_single_queries(model: ResidualGP) -> None:
     )
     with pytest.raises(ValueError, match="features"):
         sp.predict(np.zeros(3))
+
+
+def test_greedy_pivots_are_nested() -> None:
+    """The first m of a greedy pivoted Cholesky's M > m pivots are its m-point answer, which
+    lets a sparse posterior of m inducing points take them from a file's stored subset."""
+    from learning.predictor import subset_factors
+
+    ds = synthetic_dataset(200, 4, noise_std=(0.02, 0.02, 0.05))
+    m = fit_dataset(ds, GPConfig(max_points=200, holdout_fraction=0.0, seed=1)).model
+    big, small = subset_factors(m, 80), subset_factors(m, 30)
+    np.testing.assert_array_equal(big.idx[:, :30], small.idx)
