@@ -219,7 +219,9 @@ def summarize(
     max_abs_roll_deg, max_roll_deg (signed, toward rollover): over the two-wheel rows in
         the balance phase (after an initiation's handover). max_abs_curvature [1/m]
         (|yaw_rate / speed|, speed >= 0.1 m/s): over the two-wheel phase.
-        roll_max_exceeded: max_roll_deg > roll_max_deg + 0.5.
+        roll_max_exceeded: max_roll_deg > roll_max_deg + 0.5. roll_tracking_rms_deg: rms of
+        the true roll against the BEM target over those rows from ROLL_TRACKING_SETTLE_S
+        after the first of them (:func:`roll_tracking_rms_deg`).
     max_roll_rate_deg_s: max |roll_rate| over the whole run; max_abs_steer_deg.
     two_wheel_s, training_wheel_s, sim_s [s]; first_two_wheel_s: first two-wheel row time.
     cycle_ms_median, cycle_ms_p95 [ms]; wall_s [s]; n_cycles.
@@ -303,6 +305,7 @@ def summarize(
         r2 = np.degrees(roll.astype(float)[up])
         max_abs_roll = _fmax(np.abs(r2))
         max_roll = _fmax(r2)
+    roll_tracking = roll_tracking_rms_deg(t, roll, _col(trajectory, "roll_target"), up)
     yaw_rate, speed = _col(trajectory, "yaw_rate"), _col(trajectory, "speed")
     max_curv = None
     if yaw_rate is not None and speed is not None:
@@ -363,6 +366,7 @@ def summarize(
             max_roll is not None and max_roll > spec.safety.roll_max_deg + ROLL_BOUND_TOL_DEG
         ),
         "max_abs_curvature": max_curv,
+        "roll_tracking_rms_deg": roll_tracking,
         "max_roll_rate_deg_s": (
             _fmax(np.degrees(np.abs(roll_rate.astype(float)))) if roll_rate is not None else None
         ),
@@ -392,6 +396,25 @@ def summarize(
         "roll_max_deg": spec.safety.roll_max_deg,
         "roll_rate_max_deg_s": spec.safety.roll_rate_max_deg_s,
     }
+
+
+# the handover's transient (roll rising from the lift or ramp) is over by then
+ROLL_TRACKING_SETTLE_S = 3.0
+
+
+def roll_tracking_rms_deg(
+    t: np.ndarray, roll: np.ndarray | None, target: np.ndarray | None, up: np.ndarray
+) -> float | None:
+    """[deg] rms of roll - roll_target [rad columns] over the rows ``up`` (two wheels, balance
+    phase) from ``ROLL_TRACKING_SETTLE_S`` after the first such row: how well the roll law
+    holds the BEM's equilibrium, the quantity the GP's roll residual is there to improve.
+    None without the columns or such rows."""
+    if roll is None or target is None or not up.any():
+        return None
+    sel = up & (t >= t[np.argmax(up)] + ROLL_TRACKING_SETTLE_S)
+    err = (roll.astype(float) - target.astype(float))[sel]
+    err = err[np.isfinite(err)]
+    return float(np.degrees(np.sqrt(np.mean(err**2)))) if err.size else None
 
 
 def is_finite_number(v: Any) -> bool:

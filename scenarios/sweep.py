@@ -109,6 +109,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "min_clearance_m",
     "min_h_roll",
     "max_roll_rate_deg_s",
+    "roll_tracking_rms_deg",
     "two_wheel_s",
     "training_wheel_s",
     "slack_cycles",
@@ -684,8 +685,8 @@ def _groups_table(cases: Sequence[Case], rows: list[dict[str, Any]], *, folder: 
     header = (["scene"] if folder else []) + ["H", "v [m/s]", *grid_keys] + [
         "runs", "success", "collisions", "rollovers", "errors", "arrival ratio median",
         "arrival ratio p90", "training wheel [s] mean", "min clearance [m] worst",
-        "min clearance [m] mean", "\\|roll\\|max [deg] worst", "runs with slack",
-        "slack cycles mean",
+        "min clearance [m] mean", "\\|roll\\|max [deg] worst", "roll tracking rms [deg] mean",
+        "runs past the roll-rate bound", "runs with slack", "slack cycles mean",
     ]  # fmt: skip
     body = []
     for (scene, h, v, *gv), rs in groups.items():
@@ -706,6 +707,13 @@ def _stats(rs: list[dict[str, Any]]) -> list[str]:
     rolls = [r["max_abs_roll_deg"] for r in rs if r.get("max_abs_roll_deg") is not None]
     tws = [r.get("training_wheel_s") or 0.0 for r in rs]
     slack = [r.get("slack_cycles") or 0 for r in rs]
+    track = [r["roll_tracking_rms_deg"] for r in rs if r.get("roll_tracking_rms_deg") is not None]
+    past_rate = sum(
+        r.get("max_roll_rate_deg_s") is not None
+        and r.get("roll_rate_max_deg_s") is not None
+        and r["max_roll_rate_deg_s"] > r["roll_rate_max_deg_s"]
+        for r in rs
+    )
     med, p90 = arrival_stats(rs)
     return [
         str(len(rs)),
@@ -719,6 +727,8 @@ def _stats(rs: list[dict[str, Any]]) -> list[str]:
         _fmt(min(clear) if clear else None, ".2f"),
         _fmt(statistics.fmean(clear) if clear else None, ".2f"),
         _fmt(max(rolls) if rolls else None, ".1f"),
+        _fmt(statistics.fmean(track) if track else None, ".2f"),
+        str(past_rate),
         str(sum(s > 0 for s in slack)),
         _fmt(statistics.fmean(slack), ".1f"),
     ]

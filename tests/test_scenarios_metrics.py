@@ -201,3 +201,15 @@ def test_required_keys_and_settings() -> None:
     assert (s["horizon"], s["seed"], s["cbf"], s["gp"]) == (10, 3, False, True)
     assert s["cycle_ms_median"] == pytest.approx(5.5)
     assert s["slack_cycles"] == 1 and s["max_slack"] == 0.5
+
+
+def test_roll_tracking_counts_the_balanced_rows_after_the_settling_time() -> None:
+    from scenarios.metrics import ROLL_TRACKING_SETTLE_S, roll_tracking_rms_deg
+
+    t = np.arange(0.0, 10.0, 0.02)
+    up = t >= 1.0  # balanced on two wheels from 1 s
+    target = 0.05 * np.sin(t)
+    roll = target + np.where(t < 1.0 + ROLL_TRACKING_SETTLE_S, 0.3, np.radians(2.0))
+    assert roll_tracking_rms_deg(t, roll, target, up) == pytest.approx(2.0)
+    assert roll_tracking_rms_deg(t, roll, target, np.zeros_like(up)) is None
+    assert roll_tracking_rms_deg(t, roll, None, up) is None
