@@ -37,10 +37,11 @@ from learning.predictor import Prediction, as_query_block, horizon_block, subset
 from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
-# M per output: on held-out twin data M = 150 scores as the exact posterior does (roll_dd
-# error cut 60 against 58 %, 2-sigma coverage 0.95-0.98), and a horizon of 15 queries
-# costs ~0.2 ms (the (M, M) products grow as M^2)
-DEFAULT_INDUCING = 150
+# M per output. On held-out twin excitation data M = 150 scores as the exact posterior
+# does (roll_dd error cut 60 against 58 %) at ~0.2 ms for 15 queries; in the twin's closed
+# loop it left 3 of 20 twin-obstacle runs short of the goal, M = 250 reached it, up to 6 s
+# later than the exact mean (docs/learning.md); the products grow as M^2
+DEFAULT_INDUCING = 250
 
 
 def _kernel_unscaled(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:

@@ -8,9 +8,8 @@ model (``learning.gp.fit_default_paper_gp``, causal features without the steer r
 fitted once (~20-40 s) and cached as
 ``$SKISTUNT_CACHE`` (default ``~/.cache/skistunt``)/default-gp-analytic-v3.npz; for the
 twin the file shipped as ``scenarios/data/default-gp-twin.npz`` (2500 points of randomised
-twins; the controller queries it through its sparse (FITC) posterior, whose inducing
-points are the first pivots of the ``"subset"`` variance the file stores, so loading builds
-no (3, N, N) Cholesky factors, ``learning.io``; the command that made it is in its metadata,
+twins; it stores the factors of its ``"subset"`` variance, so loading builds no (3, N, N)
+Cholesky factors, ``learning.io``; the command that made it is in its metadata,
 ``extra.reproduce``, and in README.md).
 
 Consistency with the controller. A GP file records the feature set, the nominal variant
@@ -196,13 +195,13 @@ def residual_for_plant(plant: str, gp_path: Path | None, variance: str | None = 
     query at N = 1000) when the spectrum decays, as for the paper's GP; ``"subset"`` (the
     twin's default) the exact posterior variance given 250 pivoted-Cholesky points of the
     1000, also never below the exact one: the twin GP's spectrum does not decay (low rank
-    ~ N), and ``subset`` stays under 0.2 ms a query; ``"sparse"`` (``learning.sparse``, the
-    twin's default) the FITC posterior on all the GP's data through
-    ``learning.sparse.DEFAULT_INDUCING`` greedy-variance inducing points per output, ~0.06 ms
-    a query: its mean is FITC's, not the exact one, and on held-out twin data it is as good
-    (docs/learning.md has the figures)."""
+    ~ N), and ``subset`` stays under 0.2 ms a query; ``"sparse"`` (``learning.sparse``) the
+    FITC posterior on all the GP's data through ``learning.sparse.DEFAULT_INDUCING``
+    greedy-variance inducing points per output, ~0.1 ms a query: its mean is FITC's, not the
+    fitted GP's; on held-out excitation data it scores as well, in the closed loop it does
+    worse (docs/learning.md has the figures), so it is not the default."""
     if variance is None:
-        variance = "lowrank" if plant == "analytic" else "sparse"
+        variance = "lowrank" if plant == "analytic" else "subset"
     from threadpoolctl import threadpool_limits
 
     from learning.io import load_model

@@ -119,12 +119,9 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     # trusted where the data pin it down, the nominal model (zero residual) far from them
     assert np.all(gp.trust_weight(pn.variance)[np.sqrt(pn.variance / prior) < 0.3] == 1.0)
     assert np.all(pf.mean == 0.0) and np.all(pf.dmean_droll == 0.0)
-    # the controller's sparse posterior is close to the exact one at the data: it conditions
-    # on the same points through the inducing ones (a loose bound: FITC is not the exact GP)
-    assert gp.predictor.variance_mode == "sparse"
-    exact = ResidualPredictor(model, variance="exact").predict(near)
-    assert np.all(np.median(np.abs(pn.variance - exact.variance), axis=0) < 0.2 * prior)
-    assert np.all(np.median(np.abs(gp.predictor.mean(near) - exact.mean), axis=0) < 0.2 * np.sqrt(prior))
+    # the controller's subset variance never undercuts the exact one
+    exact = ResidualPredictor(model, variance="exact").predict(near).variance
+    assert np.all(pn.variance >= exact * (1 - 1e-9) - 1e-12)
 
 
 @pytest.mark.slow
