@@ -15,6 +15,10 @@ speed and until ``start_s``; the lift then takes the truck to its exit pose. Amo
 headings every 10 deg either way, the one with the least total time -- approach, lift, and
 the two-wheel planner's estimate from the exit pose to the target -- is taken, among those
 whose approach and lift stay out of the obstacles. Without a target the lift begins at once.
+
+A lift's turn varies from run to run (on the twin by ~22 deg, ``LiftModel.turn_spread``): an
+entry whose exit, turned one spread more or less, has no way to the target (it would come out
+heading into an obstacle at speed) is not taken while another candidate's has one.
 """
 
 from __future__ import annotations
@@ -43,7 +47,8 @@ class LiftModel:
     [rad] (left > 0), exit position ``forward``, ``left`` [m] in the entry pose's frame,
     ``duration`` [s] from the turn's start until the truck is balanced again, ``exit_speed``
     [m/s], and the path on the way (``path_forward``, ``path_left`` [m], same frame) for the
-    obstacle check. ``source`` says where it came from."""
+    obstacle check; ``turn_spread`` [rad], the standard deviation of the turn over the plant's
+    lifts (0: not known). ``source`` says where it came from."""
 
     entry_speed: float
     turn: float
@@ -53,6 +58,7 @@ class LiftModel:
     exit_speed: float
     path_forward: tuple[float, ...] = ()
     path_left: tuple[float, ...] = ()
+    turn_spread: float = 0.0
     source: str = "nominal model"
 
 
@@ -213,15 +219,49 @@ def plan_sharp_turn_approach(
     blocked = _approach_blocked(x, y, yaw, turns, radius, side, straight, px, py, c, s, lift, discs)
     total = np.where(blocked, np.inf, total)
     if refine is not None and np.any(np.isfinite(total)):
-        best = [int(j) for j in np.argsort(total)[:refine_best] if np.isfinite(total[j])]
-        base = t_approach + lift.duration
-        for j in best:
-            total[j] = base[j] + refine(float(exit_x[j]), float(exit_y[j]), float(exit_yaw[j]), lift.exit_speed)
+        total = _refined(total, t_approach + lift.duration, exit_x, exit_y, exit_yaw, lift, refine, refine_best)
     i = int(np.argmin(total)) if np.any(np.isfinite(total)) else int(np.argmin(np.abs(turns)))
     path = _arc_then_straight(
         x, y, yaw, v, float(turns[i]), radius, float(straight[i]), v_entry, accel, dt, t_now
     )
     return Approach(path, float(entry_yaw[i]), float(total[i]))
+
+
+def _refined(
+    estimate: np.ndarray, base: np.ndarray, exit_x: np.ndarray, exit_y: np.ndarray,
+    exit_yaw: np.ndarray, lift: LiftModel, refine: Callable[[float, float, float, float], float],
+    n_best: int,
+) -> np.ndarray:  # fmt: skip
+    """Candidates' totals: the ``n_best`` best by ``estimate`` whose exit the two-wheel planner
+    plans through, at ``base`` + that plan's time; the others inf. A candidate whose exit,
+    turned ``lift.turn_spread`` more or less, has no plan is passed over for the next one (at
+    most 3 ``n_best`` looked at); if none passes, the median-exit plans of the first
+    ``n_best`` stand, and if none of those has a plan either, the estimates."""
+    order = [int(j) for j in np.argsort(estimate) if np.isfinite(estimate[j])]
+    out = np.full(estimate.shape, np.inf)
+    fallback: dict[int, float] = {}
+    accepted = 0
+    for j in order[: 3 * n_best]:
+        x, y, yaw = float(exit_x[j]), float(exit_y[j]), float(exit_yaw[j])
+        t = refine(x, y, yaw, lift.exit_speed)
+        if len(fallback) < n_best:
+            fallback[j] = t
+        if not math.isfinite(t):
+            continue
+        if lift.turn_spread > 0 and any(
+            not math.isfinite(refine(x, y, yaw + k * lift.turn_spread, lift.exit_speed)) for k in (-1.0, 1.0)
+        ):
+            continue
+        out[j] = base[j] + t
+        accepted += 1
+        if accepted == n_best:
+            break
+    if accepted == 0:
+        if not any(math.isfinite(t) for t in fallback.values()):
+            return estimate  # no exit planned through: the lower bounds are all there is
+        for j, t in fallback.items():
+            out[j] = base[j] + t
+    return out
 
 
 def _approach_blocked(

@@ -48,6 +48,7 @@ def load_lift_model(plant: str, path: Path | None = None) -> LiftModel | None:
         entry_speed=float(m["entry_speed"]), turn=float(m["turn"]), forward=float(m["forward"]),
         left=float(m["left"]), duration=float(m["duration"]), exit_speed=float(m["exit_speed"]),
         path_forward=tuple(m["path_forward"]), path_left=tuple(m["path_left"]),
+        turn_spread=math.radians(float(data.get("turn_deg_std", 0.0))),
         source=f"characterised: {p.name}",
     )  # fmt: skip
 

@@ -1,0 +1,53 @@
+"""The sharp-turn approach allows for the lift's spread: an entry whose exit, turned one
+spread more or less, has no way to the target is passed over for one whose exits all have."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from control.initiation import LiftModel, _refined
+
+LIFT = LiftModel(entry_speed=3.0, turn=2.9, forward=-1.0, left=3.4, duration=1.8, exit_speed=3.0)
+
+
+def _refine_blocked_left_of(bad_yaw: float):  # type: ignore[no-untyped-def]
+    """A planner for which every exit heading more than 0.2 rad past ``bad_yaw`` (toward
+    larger yaw) heads into an obstacle: no plan. Times grow with |heading|."""
+
+    def refine(x: float, y: float, yaw: float, v: float) -> float:
+        return math.inf if yaw > bad_yaw + 0.2 else 5.0 + abs(yaw)
+
+    return refine
+
+
+def test_spread_passes_over_an_exit_that_turned_more_has_no_way() -> None:
+    estimate = np.array([1.0, 2.0, 3.0, math.inf])  # candidate 0 looks best
+    base = np.zeros(4)
+    exit_yaw = np.array([0.1, -0.5, -0.6, 0.0])
+    z = np.zeros(4)
+    refine = _refine_blocked_left_of(0.0)
+    # without a spread, candidate 0's median exit has a plan, and it is the fastest of the three
+    no_spread = _refined(estimate, base, z, z, exit_yaw, LIFT, refine, 2)
+    assert int(np.argmin(no_spread)) == 0
+    # a lift that turns 0.3 rad more from candidate 0 heads into the obstacle: it is passed over
+    spread = _refined(estimate, base, z, z, exit_yaw, replace(LIFT, turn_spread=0.3), refine, 2)
+    assert not math.isfinite(spread[0]) and int(np.argmin(spread)) == 1
+    assert math.isfinite(spread[1]) and math.isfinite(spread[2])
+    assert not math.isfinite(spread[3])  # never a candidate (blocked approach)
+
+
+def test_spread_falls_back_to_the_median_exits_when_none_passes() -> None:
+    estimate = np.array([1.0, 2.0])
+    refine = _refine_blocked_left_of(-10.0)  # nothing has a plan ...
+    z = np.zeros(2)
+    got = _refined(estimate, z, z, z, np.zeros(2), replace(LIFT, turn_spread=0.3), refine, 2)
+    np.testing.assert_array_equal(got, estimate)  # ... so the estimates stand
+
+    def only_median(x: float, y: float, yaw: float, v: float) -> float:
+        return 4.0 if abs(yaw) < 1e-9 else math.inf  # the median exits have a plan, no spread one
+
+    got = _refined(estimate, z, z, z, np.zeros(2), replace(LIFT, turn_spread=0.3), only_median, 2)
+    np.testing.assert_array_equal(got, [4.0, 4.0])
