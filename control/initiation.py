@@ -14,7 +14,8 @@ heading psi_L at the four-wheel limit, then drive straight while speeding up to 
 speed and until ``start_s``; the lift then takes the truck to its exit pose. Among entry
 headings every 10 deg either way, the one with the least total time -- approach, lift, and
 the two-wheel planner's estimate from the exit pose to the target -- is taken, among those
-whose approach and lift stay out of the obstacles. Without a target the lift begins at once.
+whose approach and lift stay out of the obstacles (if none does, among those that enter them
+least). Without a target the lift begins at once.
 
 A lift's turn varies from run to run (on the twin by ~22 deg, ``LiftModel.turn_spread``): an
 entry whose exit, turned one spread more or less, has no way to the target (it would come out
@@ -216,8 +217,13 @@ def plan_sharp_turn_approach(
     total = t_approach + lift.duration + time_to_target(
         exit_x, exit_y, exit_yaw, np.full(turns.shape, lift.exit_speed)
     )
-    blocked = _approach_blocked(x, y, yaw, turns, radius, side, straight, px, py, c, s, lift, discs)
-    total = np.where(blocked, np.inf, total)
+    intrusion = _approach_intrusion(x, y, yaw, turns, radius, side, straight, px, py, c, s, lift, discs)
+    free = intrusion <= 0.0
+    if not np.any(free):
+        # every entry's approach or lift enters a disc (an obstacle close ahead): take the ones
+        # that enter it least, within 0.1 m, rather than the straight one by default
+        free = intrusion <= float(np.min(intrusion)) + 0.1
+    total = np.where(free, total, np.inf)
     if refine is not None and np.any(np.isfinite(total)):
         total = _refined(total, t_approach + lift.duration, exit_x, exit_y, exit_yaw, lift, refine, refine_best)
     i = int(np.argmin(total)) if np.any(np.isfinite(total)) else int(np.argmin(np.abs(turns)))
@@ -264,14 +270,15 @@ def _refined(
     return out
 
 
-def _approach_blocked(
+def _approach_intrusion(
     x: float, y: float, yaw: float, turns: np.ndarray, radius: float, side: np.ndarray,
     straight: np.ndarray, px: np.ndarray, py: np.ndarray, c: np.ndarray, s: np.ndarray,
     lift: LiftModel, discs: tuple[Disc, ...],
 ) -> np.ndarray:  # fmt: skip
-    """Per candidate: does the arc, the straight or the lift's path enter a disc (sampled)."""
+    """Per candidate: how deep [m] the arc, the straight or the lift's path enters a disc at
+    its deepest sample (<= 0: it stays out)."""
     if not discs:
-        return np.zeros(turns.shape, dtype=bool)
+        return np.zeros(turns.shape)
     frac = np.linspace(0.0, 1.0, 9)[None, :]
     th = yaw + turns[:, None] * frac
     cx = (x - side * radius * math.sin(yaw))[:, None]
@@ -286,8 +293,9 @@ def _approach_blocked(
     ly = py[:, None] + lf * s[:, None] + ll * c[:, None]
     allx = np.concatenate([arc_x, sx, lx], axis=1)
     ally = np.concatenate([arc_y, sy, ly], axis=1)
-    blocked = np.zeros(turns.shape, dtype=bool)
+    depth = np.full(turns.shape, -np.inf)
     for d in discs:
         r = float(d.radius(lift.entry_speed))  # the approach runs at about the entry speed
-        blocked |= np.any((allx - d.x) ** 2 + (ally - d.y) ** 2 < r * r, axis=1)
-    return blocked
+        dist = np.sqrt(np.min((allx - d.x) ** 2 + (ally - d.y) ** 2, axis=1))
+        depth = np.maximum(depth, r - dist)
+    return depth

@@ -51,3 +51,30 @@ def test_spread_falls_back_to_the_median_exits_when_none_passes() -> None:
 
     got = _refined(estimate, z, z, z, np.zeros(2), replace(LIFT, turn_spread=0.3), only_median, 2)
     np.testing.assert_array_equal(got, [4.0, 4.0])
+
+
+def test_when_every_approach_enters_a_disc_the_least_intruding_is_taken() -> None:
+    """An obstacle just ahead that every entry's approach or lift clips: the approach is the
+    one that clips it least, not the straight one (which drives into it)."""
+    from control.config import ControllerConfig
+    from control.initiation import plan_sharp_turn_approach
+    from control.params import TruckParams
+    from control.planner import Disc
+    from control.turns import four_wheel_turns
+
+    p, cfg = TruckParams.paper_nominal(), ControllerConfig()
+    four = four_wheel_turns(p, cfg.turns, cfg.steering)
+    lift = replace(LIFT, path_forward=(0.0, 1.0, 1.5, 1.0, -1.0), path_left=(0.0, 0.5, 1.5, 2.8, 3.4))
+    disc = (Disc(4.0, 0.5, 6.0),)  # 6 m keep-out 4 m ahead: nothing stays out of it
+
+    def to_target(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.hypot(30.0 - x, y) / 3.0
+
+    appr = plan_sharp_turn_approach(0.0, 0.0, 0.0, 0.0, 2.0, 1.0, four, lift, disc, to_target)
+    straight = plan_sharp_turn_approach(0.0, 0.0, 0.0, 0.0, 2.0, 1.0, four, lift, disc, None)
+    assert math.isfinite(appr.estimate_s) and abs(appr.entry_yaw) > math.radians(5.0)
+
+    def closest(path) -> float:  # type: ignore[no-untyped-def]
+        return float(np.min(np.hypot(np.asarray(path.x) - 4.0, np.asarray(path.y) - 0.5)))
+
+    assert closest(appr.path) > closest(straight.path)  # it keeps further from the obstacle
