@@ -141,19 +141,17 @@ class SkiStuntController:
         # the truck on two wheels only (its data): before the handover it has no say
         phase_state = self.guidance.advance_phase(st.guidance, obs)
         if phase_state.phase == "balance":
-            mu, sig = self._residual_at(obs, st.steering)
+            mu, sig, along = self._residual_along(obs, st)
         else:
-            mu, sig = np.zeros(3), np.zeros(3)
-        lateral = self._lateral_residual(obs, mu) if cfg.learning.gp_planar else np.zeros(2)
+            mu, sig, along = np.zeros(3), np.zeros(3), np.zeros((cfg.mpc.horizon, 3))
+        lateral = along[0, :2]
         n_vec = np.array([-math.sin(obs.yaw), math.cos(obs.yaw)])
         margin_m, h_margin, roll_margin_h, roll_max = self._margins(sig)
 
         # guidance: phase, speed, nominal plan (line 4)
         g, gs = self.guidance.step(phase_state, obs, ref, float(lateral @ n_vec), margin_m, float(mu[2]))
         # safe planner: the CBF-MPC (line 5)
-        sp, sps = self.safe_planner.step(
-            st.safe_planner, obs, g, lateral, float(mu[2]), st.balance.bem_offset, margin_m, h_margin
-        )
+        sp, sps = self.safe_planner.step(st.safe_planner, obs, g, along, st.balance.bem_offset, margin_m, h_margin)
         u_plan = sp.plan[0]
         # balance: BEM from the plan (line 6), roll law (line 7)
         planned_steer = steer_command(p, cfg, st.steering, obs, float(u_plan[1]), rate_limited=False).steer
@@ -208,14 +206,56 @@ class SkiStuntController:
         return Command(speed=sp.speed_cmd, steer=steer.steer), diag
 
     # ------------------------------------------------------------------ pieces
-    def _residual_at(self, obs: TruckState, steering: SteeringState) -> tuple[np.ndarray, np.ndarray]:
-        """GP mean (3,) and sigma (3,) at the observed state, the mean used along the horizon
-        (f_u is position-invariant and changes little over H dt <= 0.3 s)."""
-        lc = self.cfg.learning
-        rate = (obs.steer - steering.steer_measured) / self.cfg.dt if lc.gp_steer_rate == "measured" else 0.0
-        q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, obs.steer, obs.speed, rate)
+    def _residual_along(
+        self, obs: TruckState, st: ControllerState
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The learned residual (Algorithm 1 line 3) in one batched query: at the observed state
+        and at the states the last plan predicted for steps 1..H-1 of this one (its steps
+        2..H; the last repeated). Returns the mean (3,) and sigma (3,) at the state, and the
+        MPC's residual along the plan (H, 3): the planar mean normal to each step's heading
+        (zero unless ``learning.gp_planar``) and the roll mean. Only the normal part: the
+        drive's speed loop holds the set speed and so absorbs the tangential part; fed in whole,
+        the prediction drifts in speed and the plan steers against a speed error. Steer at a
+        predicted step from its planned yaw rate (the kinematic map), steer rate 0."""
+        cfg, p = self.cfg, self.p
+        lc = cfg.learning
+        h = cfg.mpc.horizon
+        rate = (obs.steer - st.steering.steer_measured) / cfg.dt if lc.gp_steer_rate == "measured" else 0.0
+        pred_s = st.safe_planner.predicted
+        if pred_s is not None and h > 1:
+            ahead = pred_s[2:]  # (H - 1, 6): [x, y, x_dot, y_dot, roll, roll_rate]
+            if len(ahead) < h - 1:
+                ahead = np.vstack([ahead, np.repeat(pred_s[-1:], h - 1 - len(ahead), axis=0)])
+            ahead = ahead[: h - 1]
+            v = np.maximum(np.hypot(ahead[:, 2], ahead[:, 3]), cfg.steering.min_speed)
+            u_yaw = np.append(st.safe_planner.plan[2:, 1], st.safe_planner.plan[-1, 1])[: h - 1]
+            steer = np.clip(
+                np.arctan(u_yaw * p.wheelbase * np.cos(ahead[:, 4] + p.phi_g) / v),
+                -cfg.steering.steer_max, cfg.steering.steer_max,
+            )  # fmt: skip
+        else:  # no plan yet: the state held over the horizon
+            ahead = np.tile([obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate], (h - 1, 1))
+            v = np.full(h - 1, obs.speed)
+            steer = np.full(h - 1, obs.steer)
+        q = ResidualQuery(
+            x_dot=np.concatenate([[obs.x_dot], ahead[:, 2]]), y_dot=np.concatenate([[obs.y_dot], ahead[:, 3]]),
+            roll=np.concatenate([[obs.roll], ahead[:, 4]]), roll_rate=np.concatenate([[obs.roll_rate], ahead[:, 5]]),
+            steer=np.concatenate([[obs.steer], steer]), speed=np.concatenate([[obs.speed], v]),
+            steer_rate=np.concatenate([[rate], np.zeros(h - 1)]),
+        )  # fmt: skip
         pred = self.residual.predict(q, variance=True, roll_gradient=False)
-        return pred.mean[0], np.sqrt(np.maximum(pred.variance[0], 0.0))
+        mean = pred.mean  # (H, 3)
+        sig = np.sqrt(np.maximum(pred.variance[0], 0.0))
+        along = np.empty((h, 3))
+        along[:, 2] = mean[:, 2]
+        if lc.gp_planar:
+            heading = np.arctan2(q.y_dot, q.x_dot)
+            heading[0] = obs.yaw
+            normal = np.column_stack([-np.sin(heading), np.cos(heading)])
+            along[:, :2] = np.sum(mean[:, :2] * normal, axis=1)[:, None] * normal
+        else:
+            along[:, :2] = 0.0
+        return mean[0], sig, along
 
     def _margins(self, sig: np.ndarray) -> tuple[float, float, float, float]:
         """(sigma margin on rho [m], the paper's margin on h [m^2], its margin on h_roll
@@ -230,11 +270,3 @@ class SkiStuntController:
         if b.margin == "paper":
             return 0.0, float(sig[0] ** 2 + sig[1] ** 2), float(sig[2] ** 2), roll_max
         return 0.0, 0.0, 0.0, roll_max
-
-    @staticmethod
-    def _lateral_residual(obs: TruckState, mu: np.ndarray) -> np.ndarray:
-        """The planar GP mean as the MPC should see it: only its part normal to the heading.
-        The drive's speed loop holds the set speed and so absorbs the tangential part; fed in
-        whole, the prediction drifts in speed and the plan steers against a speed error."""
-        n = np.array([-math.sin(obs.yaw), math.cos(obs.yaw)])
-        return float(mu[:2] @ n) * n

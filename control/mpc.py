@@ -126,7 +126,10 @@ def closed_loop_rollout(
     s0: np.ndarray, u: np.ndarray, accel_offset: np.ndarray, model: RollLoopModel, dt: float
 ) -> ClosedLoopRollout:
     """Roll the prediction model (module docstring) out from s0 (6,) under u (H, 2) with
-    the GP offset accel_offset (H, 2), and linearise every step.
+    the GP mean along the plan, ``accel_offset`` (H, 2) planar [m/s^2] or (H, 3) with the
+    roll residual [rad/s^2] of each step (else ``model.roll_mu`` at every step), and
+    linearise every step (the residual enters as a known offset per step: its own state
+    dependence is left out of the Jacobians).
 
     The rollout is sequential, so each step runs on plain floats (a numpy call costs ~1 us
     here, a float operation ~50 ns) and yields the state and the Jacobian entries that are
@@ -148,7 +151,10 @@ def closed_loop_rollout(
     # per step: d[ax, ay]/d[vx, vy, roll, w] (8), d roll_dd/d[vx, vy, roll, w] (4),
     # d[ax, ay]/d[u_v, u_yaw] row-major (4), d roll_dd/d u_yaw, ax, ay
     coefs: list[tuple[float, ...]] = []
-    for (uv, uy), (ox, oy) in zip(u.tolist(), accel_offset.tolist(), strict=True):
+    offsets = accel_offset.tolist()
+    if accel_offset.shape[1] == 2:
+        offsets = [(ox, oy, mu) for ox, oy in offsets]
+    for (uv, uy), (ox, oy, mu) in zip(u.tolist(), offsets, strict=True):
         x, y, vx, vy, r, w = s
         v = max(math.hypot(vx, vy), 1e-3)
         c, sn = vx / v, vy / v
@@ -263,7 +269,7 @@ class MpcProblem:
     u_bar: np.ndarray  # (H, 2) linearisation inputs
     u_nom: np.ndarray  # (H, 2) nominal (planar) control
     ref: np.ndarray  # (H, 6) desired chi = [x, y, roll, x_dot, y_dot, roll_dot] at steps 1..H
-    accel_offset: np.ndarray  # (H, 2) GP mean of the planar residual along the plan
+    accel_offset: np.ndarray  # (H, 2) GP planar mean along the plan, or (H, 3) with its roll mean
     roll_model: RollLoopModel
     obstacles: tuple[MpcObstacle, ...]
     gains: HocbfGains

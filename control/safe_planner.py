@@ -38,12 +38,14 @@ from control.types import Obstacle, TruckState
 
 @dataclass(frozen=True)
 class SafePlannerState:
-    """The last certified plan (H, 2) = [u_v, u_yaw] per step, and the speed command applied
-    last cycle [m/s] (the braking limit)."""
+    """The last certified plan (H, 2) = [u_v, u_yaw] per step, the states it predicted
+    (H + 1, 6) = [x, y, x_dot, y_dot, roll, roll_rate] (None before the first plan), and the
+    speed command applied last cycle [m/s] (the braking limit)."""
 
     plan: np.ndarray
     have_plan: bool = False
     speed_cmd: float | None = None
+    predicted: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -84,16 +86,16 @@ class SafePlanner:
         st: SafePlannerState,
         obs: TruckState,
         g: GuidanceOutput,
-        lateral: np.ndarray,
-        roll_mu: float,
+        residual: np.ndarray,
         roll_e_offset: float,
         margin_m: float,
         h_margin: float,
     ) -> tuple[SafePlan, SafePlannerState]:
-        """One QP. ``lateral`` (2,): the GP's planar mean normal to the heading [m/s^2];
-        ``roll_mu`` its roll mean [rad/s^2]; ``roll_e_offset`` the BEM's shift from the
-        nominal closed form last cycle [rad]; ``margin_m`` the sigma margin on rho [m],
-        ``h_margin`` the paper's variance margin on h [m^2]."""
+        """One QP. ``residual`` (H, 3): the GP's mean at the states the plan passes, step k
+        at row k: its planar part normal to the heading [m/s^2] and its roll part [rad/s^2];
+        ``roll_e_offset`` the BEM's shift from the nominal closed form last cycle [rad];
+        ``margin_m`` the sigma margin on rho [m], ``h_margin`` the paper's variance margin on
+        h [m^2]."""
         cfg, p = self.cfg, self.p
         mc = cfg.mpc
         h = mc.horizon
@@ -114,7 +116,7 @@ class SafePlanner:
         gains = scheduled_gains(cfg.balance.kp, cfg.balance.kd, obs.speed, cfg.balance.gain_schedule_speed)
         roll_model = RollLoopModel(
             kp=gains.kp, kd=gains.kd, k_gravity=p.mass * p.gravity * p.l_g / p.roll_inertia,
-            k_steer=p.mass * p.l_g / p.roll_inertia, gravity=p.gravity, roll_mu=roll_mu,
+            k_steer=p.mass * p.l_g / p.roll_inertia, gravity=p.gravity, roll_mu=float(residual[0, 2]),
             roll_e_offset=roll_e_offset,
         )  # fmt: skip
         # The plan-rate limit is taken about the last plan's yaw rate clipped into this cycle's
@@ -130,7 +132,7 @@ class SafePlanner:
         )
         problem = MpcProblem(
             dt=cfg.dt, s0=s0, u_bar=u_bar, u_nom=u_nom, ref=g.chi_d,
-            accel_offset=np.tile(lateral, (h, 1)), roll_model=roll_model, obstacles=mpc_obs,
+            accel_offset=residual, roll_model=roll_model, obstacles=mpc_obs,
             gains=self.gains, w_state=np.array(mc.w_state), w_input=np.array(mc.w_input),
             slack_weight=cfg.barriers.slack_weight, roll_band=(band.lo, band.hi),
             speed_band=mc.speed_band, brake_band=mc.brake_band + mc.emergency_brake_band, u_yaw_prev=u_yaw_prev,
@@ -173,8 +175,9 @@ class SafePlanner:
             solve_ms=float(result.solve_ms), slacks=slacks, linearization=lin,
         )  # fmt: skip
         new_state = SafePlannerState(
-            plan=plan.copy() if solved else st.plan, have_plan=st.have_plan or solved, speed_cmd=speed_cmd
-        )
+            plan=plan.copy() if solved else st.plan, have_plan=st.have_plan or solved, speed_cmd=speed_cmd,
+            predicted=lin.s_bar,  # the rollout of the plan kept, solved or not
+        )  # fmt: skip
         return out, new_state
 
 

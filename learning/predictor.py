@@ -11,8 +11,10 @@ For a feature vector xi (d,) [feature units], per output o (see ``learning.gp``)
     d var_o  / d xi_i = -2 y_scale_o^2 / x_scale_i  sum_j w_oj k_oj (Z_ji - z_i) / l_oi^2,
                         w_o = K_o^-1 k_o
 
-The squared distances are evaluated for all three outputs in one matrix product,
-||z - Z_j||^2_W = z^T W z - 2 (Z W)_j z + (Z W Z^T)_jj, with Z W and the last term cached.
+The squared distances are evaluated for all three outputs in one matrix product
+(:func:`kernel_exponent_rows`): -||z - Z_j||^2_W / 2 = (Z W)_j z - (W / 2) (z * z) -
+(Z W Z^T)_jj / 2, the row [(Z W)_j, -w / 2, -(Z W Z^T)_jj / 2] of each training point
+against the query's [z, z * z, 1].
 
 Variance modes (``variance=``):
 
@@ -170,6 +172,28 @@ def subset_factors(model: ResidualGP, n_subset: int = DEFAULT_SUBSET) -> SubsetF
     )
 
 
+def kernel_exponent_rows(points: list[np.ndarray], w: np.ndarray) -> np.ndarray:
+    """Rows [p W_o, -w_o / 2, -|p|^2_W_o / 2] (sum of n_o, 2d + 1) for the points p (n_o, d)
+    of each output o with inverse squared length scales w (3, d): against the query row
+    [z, z * z, 1] each gives -|z - p|^2_W_o / 2, the exponent of the unscaled ARD kernel."""
+    return np.ascontiguousarray(
+        np.concatenate([
+            np.column_stack([
+                pts * w[o], np.broadcast_to(-0.5 * w[o], pts.shape), -0.5 * np.sum(pts**2 * w[o], axis=1)
+            ])
+            for o, pts in enumerate(points)
+        ])
+    )  # fmt: skip
+
+
+def unscaled_kernels(rows: np.ndarray, Zq: np.ndarray, n_per_output: int) -> np.ndarray:
+    """exp(-|z - p|^2_W / 2) (3, n_per_output, n) for the standardised queries Zq (n, d)
+    against :func:`kernel_exponent_rows` ``rows`` of n_per_output points per output."""
+    arg = rows @ np.column_stack([Zq, Zq * Zq, np.ones(Zq.shape[0])]).T
+    np.minimum(arg, 0.0, out=arg)  # squared distances are >= 0; clip round-off
+    return np.exp(arg, out=arg).reshape(3, n_per_output, Zq.shape[0])
+
+
 def as_query_block(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
     """Queries as an (n, d) block and whether one (d,) query was given."""
     x = np.asarray(features, dtype=np.float64)
@@ -223,10 +247,8 @@ class ResidualPredictor:
         self._Z = np.ascontiguousarray(model.x_train)
         w = 1.0 / model.length_scales**2  # (3, d) diagonal of W per output
         self._w = w
-        self._half_w = 0.5 * w
-        # Stacked (3N, d): row block o is Z W_o, so one product gives all three outputs.
-        self._ZW = np.ascontiguousarray(np.concatenate([self._Z * w[o] for o in range(3)]))
-        self._half_zwz = np.concatenate([0.5 * np.sum(self._Z**2 * w[o], axis=1) for o in range(3)])
+        # (3N, 2d + 1): row block o gives output o's kernel exponents, one product for all three
+        self._A = kernel_exponent_rows([self._Z] * 3, w)
         self._alpha = np.ascontiguousarray(model.alpha)  # (3, N)
         self._alpha_s2 = self._alpha * self._s2[:, None]  # folds s2 into alpha: k = s2 e
         self.noise_variance = model.noise_variance_physical()  # (3,) target units^2
@@ -275,13 +297,15 @@ class ResidualPredictor:
     def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Standardised queries Zq (n, d) and unscaled kernel factors E (3, N, n): k = s2 E."""
         Zq = (X - self._x_mean) * self._inv_x_scale
-        n_q = Zq.shape[0]
-        cross = self._ZW @ Zq.T  # (3N, n)
-        arg = cross.reshape(3, self.n_train, n_q)
-        arg -= self._half_zwz.reshape(3, self.n_train, 1)
-        arg -= ((Zq * Zq) @ self._half_w.T).T[:, None, :]
-        np.minimum(arg, 0.0, out=arg)  # squared distances are >= 0; clip round-off
-        return Zq, np.exp(arg, out=arg)
+        return Zq, unscaled_kernels(self._A, Zq, self.n_train)
+
+    def _mean_of(self, E: np.ndarray) -> np.ndarray:
+        """Mean (n, 3) from the unscaled kernels E (3, N, n): one matrix product per output
+        (a stacked einsum is several times slower here)."""
+        m = np.empty((E.shape[2], 3))
+        for o in range(3):
+            m[:, o] = self._alpha_s2[o] @ E[o]
+        return m * self._y_scale + self._y_mean
 
     def _reduction(self, E: np.ndarray, need_w: bool) -> tuple[np.ndarray, list[np.ndarray | None]]:
         """q_o = k_o^T K_o^-1 k_o (3, n) and, if ``need_w``, w_o = K_o^-1 k_o (N, n)."""
@@ -331,7 +355,7 @@ class ResidualPredictor:
         """Mean residual [x_dd, y_dd, roll_dd]: (3,) for (d,) input, (n, 3) for (n, d)."""
         X, single = as_query_block(features, self.dim)
         _, E = self._kernel(X)
-        m = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        m = self._mean_of(E)
         return m[0] if single else m
 
     def predict(
@@ -346,7 +370,7 @@ class ResidualPredictor:
         X, single = as_query_block(features, self.dim)
         Zq, E = self._kernel(X)
         n_q = X.shape[0]
-        mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        mean = self._mean_of(E)
         q, ws = self._reduction(E, variance_grad)
         var = np.maximum(self._s2[:, None] - q, 0.0).T * self._var_scale  # (n, 3)
         if include_noise:
@@ -380,7 +404,7 @@ class ResidualPredictor:
         Skips the variance, so it costs about twice :meth:`mean`."""
         X, single = as_query_block(features, self.dim)
         Zq, E = self._kernel(X)
-        mean = np.einsum("on,onq->qo", self._alpha_s2, E) * self._y_scale + self._y_mean
+        mean = self._mean_of(E)
         mg = np.empty((X.shape[0], 3, self.dim))
         for o in range(3):
             coef = E[o] * self._alpha_s2[o][:, None]

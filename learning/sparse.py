@@ -33,7 +33,14 @@ from scipy.linalg import cho_solve, cholesky, eigh, solve_triangular
 
 from learning.features import FeatureSet, get_feature_set
 from learning.gp import ResidualGP
-from learning.predictor import Prediction, as_query_block, horizon_block, subset_factors
+from learning.predictor import (
+    Prediction,
+    as_query_block,
+    horizon_block,
+    kernel_exponent_rows,
+    subset_factors,
+    unscaled_kernels,
+)
 from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
@@ -130,23 +137,8 @@ class SparsePredictor:
             # points): in single precision the round-off of the products alone moved a test
             # GP's variances by up to 100 % of their value
             self._R_s2.append(np.ascontiguousarray(r[keep] * self._s2[o]))
-        # One product gives all three outputs' kernel exponents: with the query row
-        # [z, z*z, 1] (2d + 1) and, per inducing point of output o, the row
-        # [u W_o, -w_o / 2, -|u|^2_W_o / 2], their product is -|z - u|^2_W_o / 2.
-        self._A = np.ascontiguousarray(
-            np.concatenate(
-                [
-                    np.column_stack(
-                        [
-                            self._U[o] * w[o],
-                            np.broadcast_to(-0.5 * w[o], self._U[o].shape),
-                            -0.5 * np.sum(self._U[o] ** 2 * w[o], axis=1),
-                        ]
-                    )
-                    for o in range(3)
-                ]
-            )
-        )  # (3M, 2d + 1)
+        # (3M, 2d + 1): row block o gives output o's kernel exponents, one product for all three
+        self._A = kernel_exponent_rows([self._U[o] for o in range(3)], w)
         self._roll_jac = self.feature_set.roll_jacobian()
 
     @property
@@ -168,9 +160,7 @@ class SparsePredictor:
     def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Standardised queries Zq (n, d) and unscaled kernels E (3, M, n) at the inducing inputs."""
         Zq = (X - self._x_mean) * self._inv_x_scale
-        arg = self._A @ np.column_stack([Zq, Zq * Zq, np.ones(Zq.shape[0])]).T
-        np.minimum(arg, 0.0, out=arg)  # squared distances are >= 0; clip round-off
-        return Zq, np.exp(arg, out=arg).reshape(3, self.n_inducing, Zq.shape[0])
+        return Zq, unscaled_kernels(self._A, Zq, self.n_inducing)
 
     def _mean(self, E: np.ndarray) -> np.ndarray:
         return np.matmul(self._a_s2[:, None, :], E)[:, 0, :].T * self._y_scale + self._y_mean

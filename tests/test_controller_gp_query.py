@@ -80,3 +80,50 @@ def test_planar_mean_moves_the_plan_only_when_enabled() -> None:
     assert plan(base.with_fields("learning", gp_planar=False), sideways) == none
     # pushed left, the plan turns right (less yaw rate) to hold its course to the goal
     assert plan(base, sideways) < none - 1e-3
+
+
+def test_the_residual_is_asked_along_the_plan_in_one_batch() -> None:
+    """Each cycle asks the GP once at the observed state and at the states the last plan
+    predicted for the rest of the horizon (steps 2..H of the last plan), and the MPC's
+    prediction uses each step's own residual."""
+    h = 5
+    res = RecordingResidual((0.0, 0.0, 0.3))
+    cfg = ControllerConfig().with_fields("mpc", horizon=h)
+    ctl = _controller(cfg, res)
+    ctl.step(_state(0.0, 0.0), REF)
+    predicted = ctl.state.safe_planner.predicted
+    assert predicted is not None and predicted.shape == (h + 1, 6)
+    res.queries.clear()
+    obs = _state(0.02, 0.0)
+    ctl.step(obs, REF)
+    batch = res.queries[0]
+    assert len(batch) == h
+    assert batch.roll[0] == obs.roll and batch.x_dot[0] == obs.x_dot
+    np.testing.assert_array_equal(batch.roll[1:], predicted[2:, 4])
+    np.testing.assert_array_equal(batch.x_dot[1:], predicted[2:, 2])
+    assert np.all(batch.steer_rate == 0.0)
+
+
+def test_a_roll_residual_along_the_plan_moves_the_prediction() -> None:
+    """The MPC's rollout takes the roll residual per step: a residual on the later steps only
+    changes the prediction after them (the roll law cancels it, so it moves the lateral
+    acceleration and with it the path), not before."""
+    from dataclasses import replace
+
+    from control.mpc import RollLoopModel, closed_loop_rollout
+
+    model = RollLoopModel(kp=35.0, kd=12.0, k_gravity=50.0, k_steer=5.0, gravity=9.81)
+    s0 = np.array([0.0, 0.0, 2.5, 0.0, 0.0, 0.0])
+    u = np.tile([0.0, 0.1], (6, 1))
+    flat = closed_loop_rollout(s0, u, np.zeros((6, 3)), model, 0.02).s
+    later = np.zeros((6, 3))
+    later[3:, 2] = 2.0
+    moved = closed_loop_rollout(s0, u, later, model, 0.02).s
+    np.testing.assert_array_equal(moved[:4], flat[:4])  # states 0..3 precede step 3's residual
+    assert np.all(moved[5:, 3] != flat[5:, 3])  # the lateral velocity
+    # (H, 2) offsets keep the model's own constant roll residual
+    const = closed_loop_rollout(s0, u, np.zeros((6, 2)), replace(model, roll_mu=2.0), 0.02).s
+    every = np.zeros((6, 3))
+    every[:, 2] = 2.0
+    np.testing.assert_allclose(closed_loop_rollout(s0, u, every, model, 0.02).s, const)
+
