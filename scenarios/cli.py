@@ -38,6 +38,8 @@ from scenarios.recording import has_display
 from scenarios.spec import MAX_HORIZON, ScenarioError, ScenarioSpec, load_scenario
 
 PROG = "skistunt"
+# how the controller may query a GP (scenarios.gp_adapter.residual_for_plant)
+GP_POSTERIORS = ("exact", "subset", "lowrank", "sparse")
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
@@ -147,6 +149,11 @@ def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
     gp = p.add_mutually_exclusive_group()
     gp.add_argument("--no-gp", action="store_true", help="nominal model only, no GP residual")
     gp.add_argument("--gp", type=Path, default=None, metavar="FILE", help="GP model file to use")
+    p.add_argument(
+        "--gp-posterior", choices=GP_POSTERIORS, default=None,
+        help="how the controller queries the GP: the exact posterior, or the subset / low-rank "
+        "variance, or the sparse (FITC) posterior (default: lowrank on the analytic plant, subset on the twin)",
+    )  # fmt: skip
     p.add_argument("--no-plots", action="store_true", help="no PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
@@ -247,6 +254,8 @@ def _overrides(args: argparse.Namespace) -> list[str]:
 def _check_gp(args: argparse.Namespace) -> None:
     if args.gp is not None and not args.gp.is_file():
         raise UsageError(f"--gp {args.gp}: no such file")
+    if args.no_gp and args.gp_posterior is not None:
+        raise UsageError("--gp-posterior: there is no GP with --no-gp")
 
 
 def default_out_dir(scenario: str, plant: str, seed: int, kind: str = "") -> Path:
@@ -335,6 +344,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         use_cbf=not args.no_cbf,
         use_gp=not args.no_gp,
         gp_path=args.gp,
+        gp_posterior=args.gp_posterior,
         progress=not args.quiet,
         plots=not args.no_plots,
     )
@@ -438,6 +448,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         use_gp=not args.no_gp,
         gp_path=args.gp,
         plots=not args.no_plots,
+        gp_posterior=args.gp_posterior,
     )
     out_dir = args.out or default_out_dir(name, plant or "mixed", args.seed, kind="sweep")
     try:

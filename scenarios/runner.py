@@ -48,6 +48,7 @@ class RunOptions:
     use_cbf: bool = True
     use_gp: bool = True
     gp_path: Path | None = None
+    gp_posterior: str | None = None  # learning.predictor / learning.sparse mode; None: the plant's default
     progress: bool = False
     plots: bool = True
 
@@ -96,7 +97,7 @@ def load_residual(plant_name: str, options: RunOptions) -> ResidualModel | None:
         return None
     from scenarios.gp_adapter import residual_for_plant
 
-    return residual_for_plant(plant_name, options.gp_path)
+    return residual_for_plant(plant_name, options.gp_path, options.gp_posterior)
 
 
 @dataclass(frozen=True)

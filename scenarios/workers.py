@@ -55,13 +55,15 @@ class WorkerMismatch(RuntimeError):
 @dataclass(frozen=True)
 class RunSettings:
     """What every run of a sweep shares: the plant (None: each scene's own), the barriers,
-    the GP (``gp_path`` None: the plant's default), and the per-run plots."""
+    the GP (``gp_path`` None: the plant's default; ``gp_posterior`` None: its default
+    posterior), and the per-run plots."""
 
     plant: str | None = None
     use_cbf: bool = True
     use_gp: bool = True
     gp_path: Path | None = None
     plots: bool = True
+    gp_posterior: str | None = None
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,7 @@ class Case:
             "use_cbf": settings.use_cbf,
             "use_gp": settings.use_gp,
             "gp_path": settings.gp_path,
+            "gp_posterior": settings.gp_posterior,
             "progress": False,
             "plots": settings.plots,
         }

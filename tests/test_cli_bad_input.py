@@ -43,6 +43,9 @@ BAD = [
     ["characterise", "roll"],
     ["characterise", "lift", "--plant", "moon"],
     ["bench", "--horizons", f"5,{MAX_HORIZON + 1}"],
+    ["run", "paper-a", "--gp-posterior", "approximate"],
+    ["run", "paper-a", "--no-gp", "--gp-posterior", "sparse"],
+    ["sweep", "paper-a", "--no-gp", "--gp-posterior", "exact"],
 ]
 
 
@@ -92,7 +95,9 @@ def test_run_and_sweep_take_the_same_output_options(fake_runner, tmp_path) -> No
         return {s for a in sub.choices[command]._actions for s in a.option_strings}
 
     output = {"--out", "--rerun", "--no-plots", "--quiet", "--plant", "--set", "--no-cbf",
-              "--no-gp", "--gp", "--seed"}  # fmt: skip
+              "--no-gp", "--gp", "--gp-posterior", "--seed"}  # fmt: skip
     assert output <= options("run") and output <= options("sweep")
     assert main(["run", "paper-a", "--no-plots", "--quiet", "--out", str(tmp_path)]) == 0
     assert fake_runner.calls[-1][1].plots is False
+    assert main(["run", "paper-a", "--quiet", "--gp-posterior", "sparse", "--out", str(tmp_path / "s")]) == 0
+    assert fake_runner.calls[-1][1].gp_posterior == "sparse"

@@ -29,6 +29,7 @@ class RunOptions:
     gp_path: Path | None
     progress: bool
     plots: bool = True
+    gp_posterior: str | None = None
 
 
 @dataclass(frozen=True)
