@@ -1,6 +1,6 @@
 """The paper's Algorithm 1, in layers. It never logs: every cycle returns ``Diagnostics``.
 
-    observe -> residual (GP mean and sigma at the state)
+    observe -> residual (one batched GP query: at the state, and along the last plan)
             -> guidance        phase, speed, nominal plan (u_nom, chi_d)      control.guidance
             -> safe planner    CBF-MPC: certified plan u_s, braking           control.safe_planner
             -> balance         BEM roll_e from the plan, roll law             control.balance
