@@ -275,9 +275,11 @@ class ResidualGP:
         K[np.diag_indices_from(K)] += self.noise_variance[o] + self.jitter
         return K
 
-    def check_subset(self, tol: float = 1e-8) -> None:
+    def check_subset(self, tol: float = 1e-6) -> None:
         """The subset factors belong to this model's kernel: max |L_S^-1 K[S, S] L_S^-T - I|
-        <= ``tol`` per output (O(m^3), a few ms; ~1e-13 for the shipped twin GP). Raises
+        <= ``tol`` per output (O(m^3), a few ms). Factors of another kernel are off by O(1);
+        the round-off of the right ones grows with cond(K[S, S]) (~1e-13 for the shipped twin
+        GP, 1.5e-8 for a freshly fitted paper GP with near-noiseless residuals). Raises
         ValueError naming the output otherwise."""
         if self.subset is None:
             return

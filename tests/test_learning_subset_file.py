@@ -122,7 +122,7 @@ def test_damaged_subset_factors_are_refused_in_one_line(tmp_path: Path, model: R
     src = save_model(tmp_path / "gp.npz", model, store_factors=False, subset_size=M)
     with np.load(src, allow_pickle=False) as npz:
         idx, linv = npz["subset_idx"].copy(), npz["subset_linv"].copy()
-    scaled = linv * (1.0 + 1e-6)  # consistent in form, not with the kernel
+    scaled = linv * (1.0 + 1e-4)  # consistent in form, not with the kernel
     dup = idx.copy()
     dup[1, 1] = dup[1, 0]
     out = idx.copy()
