@@ -209,9 +209,10 @@ class SkiStuntController:
     def _residual_along(
         self, obs: TruckState, st: ControllerState
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The learned residual (Algorithm 1 line 3) in one batched query: at the observed state
-        and at the states the last plan predicted for steps 1..H-1 of this one (its steps
-        2..H; the last repeated). Returns the mean (3,) and sigma (3,) at the state, and the
+        """The learned residual (Algorithm 1 line 3) in one query along the plan
+        (``ResidualModel.predict_along``): at the observed state and at the states the last
+        plan predicted for steps 1..H-1 of this one (its steps 2..H; the last repeated), those
+        ahead weighted by the state's trust. Returns the mean (3,) and sigma (3,) at the state, and the
         MPC's residual along the plan (H, 3): the planar mean normal to each step's heading
         (zero unless ``learning.gp_planar``) and the roll mean. Only the normal part: the
         drive's speed loop holds the set speed and so absorbs the tangential part; fed in whole,
@@ -243,7 +244,7 @@ class SkiStuntController:
             steer=np.concatenate([[obs.steer], steer]), speed=np.concatenate([[obs.speed], v]),
             steer_rate=np.concatenate([[rate], np.zeros(h - 1)]),
         )  # fmt: skip
-        pred = self.residual.predict(q, variance=True, roll_gradient=False)
+        pred = self.residual.predict_along(q)
         mean = pred.mean  # (H, 3)
         sig = np.sqrt(np.maximum(pred.variance[0], 0.0))
         along = np.empty((h, 3))

@@ -50,6 +50,13 @@ class ResidualQuery:
     def __len__(self) -> int:
         return int(self.roll.shape[0])
 
+    def rows(self, sl: slice) -> ResidualQuery:
+        """The queries ``sl`` selects."""
+        return ResidualQuery(*(getattr(self, f)[sl] for f in RESIDUAL_QUERY_FIELDS))
+
+
+RESIDUAL_QUERY_FIELDS = ("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed", "steer_rate")
+
 
 @dataclass(frozen=True)
 class ResidualPrediction:
@@ -71,6 +78,13 @@ class ResidualModel(Protocol):
         ``roll_gradient``). Skipping what is not needed keeps the 20 ms loop cheap."""
         ...
 
+    def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
+        """Along a predicted trajectory: query 0 is the state, the rest the states ahead of it.
+        Mean (n, 3) at every query; the variance is the state's, in every row (the states
+        ahead are as well or as badly known as the one they are predicted from, and only the
+        state's enters the margins); d mean / d roll zeros."""
+        ...
+
 
 class ZeroResidual:
     """No learned correction: f_mu = 0 with zero variance."""
@@ -82,3 +96,6 @@ class ZeroResidual:
     ) -> ResidualPrediction:
         z = np.zeros((len(query), 3))
         return ResidualPrediction(z, z.copy(), z.copy())
+
+    def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
+        return self.predict(query, variance=False, roll_gradient=False)

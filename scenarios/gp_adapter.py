@@ -159,6 +159,24 @@ class GPResidual:
                 ) / (2 * eps)
         return ResidualPrediction(mean, var, droll)
 
+    def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
+        """``control.residual.ResidualModel.predict_along``: mean and variance at the state
+        (query 0), the mean alone at the states ahead, every row weighted by the state's
+        trust. The variance is the costly part of a query (the low-rank one reads an (N, N)
+        projection per point), and only the state's is used."""
+        first = self.predict(query.rows(slice(0, 1)), variance=True, roll_gradient=False)
+        n = len(query)
+        if n == 1:
+            return first
+        ahead = query.rows(slice(1, n))
+        mean = np.atleast_2d(self.predictor.mean(self._features(ahead)))
+        if self.trust_ratio is not None:
+            mean = self.trust_weight(first.variance) * mean
+        if self.rebase:
+            mean = mean + self._shift(ahead, np.asarray(ahead.roll, dtype=float))
+        var = np.repeat(first.variance, n, axis=0)
+        return ResidualPrediction(np.vstack([first.mean, mean]), var, np.zeros_like(var))
+
 
 def cache_dir() -> Path:
     return Path(os.environ.get("SKISTUNT_CACHE", Path.home() / ".cache" / "skistunt"))

@@ -31,6 +31,9 @@ class RecordingResidual:
         z = np.zeros((n, 3))
         return ResidualPrediction(np.tile(self.mean, (n, 1)), z + 1e-4, z.copy())
 
+    def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
+        return self.predict(query)
+
 
 def _state(t: float, steer: float) -> TruckState:
     v = 2.5

@@ -149,3 +149,27 @@ def test_documented_command_regenerates_the_twin_gp(tmp_path: Path) -> None:
     assert regenerated.nominal_variant == shipped.nominal_variant
     assert regenerated.metadata.nominal_params == shipped.metadata.nominal_params
     assert regenerated.n_train == 80
+
+
+def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
+    """Row 0 is the state's full prediction; the rows ahead carry the GP mean at their own
+    states, weighted by the state's trust, and the state's variance."""
+    from scenarios.gp_adapter import residual_for_plant
+
+    gp = residual_for_plant("twin", None)
+    n = 5
+    r = np.random.default_rng(3)
+    q = ResidualQuery(
+        x_dot=2.5 + 0.1 * r.standard_normal(n), y_dot=0.2 * r.standard_normal(n),
+        roll=0.03 * r.standard_normal(n), roll_rate=0.1 * r.standard_normal(n),
+        steer=0.05 * r.standard_normal(n), speed=np.full(n, 2.5), steer_rate=np.zeros(n),
+    )  # fmt: skip
+    along = gp.predict_along(q)
+    first = gp.predict(q.rows(slice(0, 1)), variance=True, roll_gradient=False)
+    np.testing.assert_array_equal(along.mean[0], first.mean[0])
+    np.testing.assert_array_equal(along.variance, np.repeat(first.variance, n, axis=0))
+    each = gp.predict(q, variance=True, roll_gradient=False)  # each row with its own trust
+    w0 = gp.trust_weight(first.variance)[0]
+    raw = gp.predictor.mean(gp._features(q.rows(slice(1, n))))
+    np.testing.assert_allclose(along.mean[1:], w0 * raw, rtol=1e-12, atol=1e-12)
+    assert each.mean.shape == along.mean.shape
