@@ -8,7 +8,7 @@ trained GP into one. ``ZeroResidual`` is the no-GP case.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Protocol
 
 import numpy as np
@@ -52,10 +52,7 @@ class ResidualQuery:
 
     def rows(self, sl: slice) -> ResidualQuery:
         """The queries ``sl`` selects."""
-        return ResidualQuery(*(getattr(self, f)[sl] for f in RESIDUAL_QUERY_FIELDS))
-
-
-RESIDUAL_QUERY_FIELDS = ("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed", "steer_rate")
+        return ResidualQuery(**{f.name: getattr(self, f.name)[sl] for f in fields(self)})
 
 
 @dataclass(frozen=True)

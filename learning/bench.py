@@ -18,11 +18,9 @@ import argparse
 import json
 import sys
 
-from threadpoolctl import threadpool_limits
-
 from learning.io import LearningFileError, load_model
-from learning.predictor import ResidualPredictor, benchmark_predictor
-from learning.sparse import DEFAULT_INDUCING, SparsePredictor
+from learning.predictor import benchmark_predictor
+from learning.sparse import DEFAULT_INDUCING, make_predictor
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,12 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     results = {}
     for mode in args.modes.split(","):
-        with threadpool_limits(limits=1):
-            pred = (
-                SparsePredictor(model, n_inducing=args.inducing)
-                if mode == "sparse"
-                else ResidualPredictor(model, variance=mode)  # type: ignore[arg-type]
-            )
+        pred = make_predictor(model, mode, args.inducing)
         r = benchmark_predictor(pred, n_queries=args.queries)
         r["rank_or_subset"] = [int(v) for v in pred.lowrank_rank]  # type: ignore[assignment]
         results[mode] = r

@@ -28,6 +28,8 @@ agree with the exact posterior; away from them FITC's variance grows back to the
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.linalg import cho_solve, cholesky, eigh, solve_triangular
 
@@ -35,6 +37,7 @@ from learning.features import FeatureSet, get_feature_set
 from learning.gp import ResidualGP
 from learning.predictor import (
     Prediction,
+    ResidualPredictor,
     as_query_block,
     horizon_block,
     kernel_exponent_rows,
@@ -78,6 +81,20 @@ def fitc_factors(
     c = evecs * np.sqrt(np.maximum(1.0 - 1.0 / evals, 0.0))  # I - A^-1 = C C^T
     r = c.T @ solve_triangular(l_u, np.eye(m), lower=True)
     return a, r
+
+
+def make_predictor(model: ResidualGP, mode: str, n_inducing: int = DEFAULT_INDUCING) -> Any:
+    """The predictor of ``model`` a mode names: ``"sparse"`` (this module, ``n_inducing``
+    points per output) or a variance mode of :class:`learning.predictor.ResidualPredictor`
+    (``"exact"``, ``"lowrank"``, ``"subset"``), built on one BLAS thread: the factorisations
+    take ~1 s there and ~35 s on two contended threads, and the subset's pivots depend on the
+    thread count (``subset_factors``)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        if mode == "sparse":
+            return SparsePredictor(model, n_inducing=n_inducing)
+        return ResidualPredictor(model, variance=mode)  # type: ignore[arg-type]
 
 
 class SparsePredictor:

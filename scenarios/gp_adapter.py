@@ -220,21 +220,14 @@ def residual_for_plant(plant: str, gp_path: Path | None, variance: str | None = 
     worse (docs/learning.md has the figures), so it is not the default."""
     if variance is None:
         variance = "lowrank" if plant == "analytic" else "subset"
-    from threadpoolctl import threadpool_limits
-
     from learning.io import load_model
-    from learning.predictor import ResidualPredictor
-    from learning.sparse import SparsePredictor
+    from learning.sparse import make_predictor
     from scenarios.runner import nominal_params
 
     if gp_path is None:
         gp_path = ensure_default_analytic_gp() if plant == "analytic" else default_gp_path(plant)
     model = load_model(gp_path)
-    with threadpool_limits(limits=1):  # factorisations: 1 s on one thread, 35 s on two contended
-        if variance == "sparse":
-            predictor = SparsePredictor(model)
-        else:
-            predictor = ResidualPredictor(model, variance=variance)  # type: ignore[arg-type]
+    predictor = make_predictor(model, variance)
     return GPResidual(
         predictor,
         name=f"gp:{Path(gp_path).name}:{variance}",

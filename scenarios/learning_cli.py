@@ -464,19 +464,6 @@ def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path 
     return evaluate(model, ds.features, ds.targets, predictor), ds
 
 
-def _predictor(model: Any, kind: str, inducing: int | None) -> Any:
-    """The predictor ``skistunt evaluate --predictor`` names, on one BLAS thread."""
-    from threadpoolctl import threadpool_limits
-
-    from learning.predictor import ResidualPredictor
-    from learning.sparse import DEFAULT_INDUCING, SparsePredictor
-
-    with threadpool_limits(limits=1):
-        if kind == "sparse":
-            return SparsePredictor(model, n_inducing=inducing or DEFAULT_INDUCING)
-        return ResidualPredictor(model, variance=kind)  # type: ignore[arg-type]
-
-
 def _evaluate(argv: list[str]) -> int:
     """Score a model on a data set: rmse of the nominal model and of nominal + GP, 2-sigma
     coverage and NLL per output."""
@@ -495,7 +482,9 @@ def _evaluate(argv: list[str]) -> int:
                     help="inducing points per output of --predictor sparse")  # fmt: skip
     args = ap.parse_args(argv)
     model = load_model(Path(args.model))
-    predictor = _predictor(model, args.predictor, args.inducing)
+    from learning.sparse import DEFAULT_INDUCING, make_predictor
+
+    predictor = make_predictor(model, args.predictor, args.inducing or DEFAULT_INDUCING)
     raw = load_dataset(Path(args.data))
     if model.metadata.model_hash and raw.model_hash and model.metadata.model_hash != raw.model_hash:
         print(f"note: {args.data} comes from another plant model than the GP's training data",
