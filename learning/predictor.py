@@ -11,10 +11,13 @@ For a feature vector xi (d,) [feature units], per output o (see ``learning.gp``)
     d var_o  / d xi_i = -2 y_scale_o^2 / x_scale_i  sum_j w_oj k_oj (Z_ji - z_i) / l_oi^2,
                         w_o = K_o^-1 k_o
 
-The squared distances are evaluated for all three outputs in one matrix product
-(:func:`kernel_exponent_rows`): -||z - Z_j||^2_W / 2 = (Z W)_j z - (W / 2) (z * z) -
-(Z W Z^T)_jj / 2, the row [(Z W)_j, -w / 2, -(Z W Z^T)_jj / 2] of each training point
-against the query's [z, z * z, 1].
+The kernel exponents -||z - Z_j||^2_W_o / 2 = Z_j (w_o * z) - |z|^2_W_o / 2 - |Z_j|^2_W_o / 2
+of all three outputs come from one matrix product. The three outputs share the training
+inputs Z, so :func:`shared_point_rows` stores each point once as [Z_j, 1, -|Z_j|^2_W_o / 2
+for o = 0, 1, 2] (N, d + 4), and :func:`shared_point_kernels` multiplies it by one column
+per (output, query), [w_o * z, -|z|^2_W_o / 2, e_o]: N (d + 4) numbers read per product
+instead of the 3 N (2 d + 1) of per-output rows (:func:`kernel_exponent_rows`, for
+predictors whose outputs have their own points), which is what a one-point query costs.
 
 Variance modes (``variance=``):
 
@@ -71,12 +74,14 @@ class Prediction:
     """GP prediction in target units. For one query (d,): ``mean``, ``variance`` (3,),
     ``mean_grad``, ``variance_grad`` (3, d); for n queries (n, d): (n, 3) and (n, 3, d).
     Gradients are None unless requested. ``variance`` includes the observation noise only
-    if requested (``include_noise=True``)."""
+    if requested (``include_noise=True``). ``mean_droll`` (3,) / (n, 3): d mean / d roll
+    with the other physical inputs held (``FeatureSet.roll_jacobian``), if requested."""
 
     mean: np.ndarray
     variance: np.ndarray
     mean_grad: np.ndarray | None = None
     variance_grad: np.ndarray | None = None
+    mean_droll: np.ndarray | None = None
 
     @property
     def std(self) -> np.ndarray:
@@ -97,11 +102,16 @@ class ResidualModel(Protocol):
         include_noise: bool = False,
         mean_grad: bool = False,
         variance_grad: bool = False,
+        mean_roll_grad: bool = False,
     ) -> Prediction: ...
 
     def mean_and_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray: ...
+
+    def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+    def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 def _inducing_factors(
@@ -194,6 +204,31 @@ def unscaled_kernels(rows: np.ndarray, Zq: np.ndarray, n_per_output: int) -> np.
     return np.exp(arg, out=arg).reshape(3, n_per_output, Zq.shape[0])
 
 
+def shared_point_rows(points: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Rows [p, 1, -|p|^2_W_0 / 2, -|p|^2_W_1 / 2, -|p|^2_W_2 / 2] (n, d + 4) of points p
+    (n, d) that all three outputs share, for inverse squared length scales w (3, d)."""
+    return np.ascontiguousarray(
+        np.column_stack([points, np.ones(len(points)), -0.5 * (points**2) @ w.T])
+    )
+
+
+def shared_point_kernels(rows: np.ndarray, w: np.ndarray, Zq: np.ndarray) -> np.ndarray:
+    """exp(-|z - p|^2_W_o / 2) (3, n, n_points) for the standardised queries Zq (n, d)
+    against :func:`shared_point_rows` ``rows`` (n_points, d + 4): one product of the
+    (3 n, d + 4) rows [w_o * z, -|z|^2_W_o / 2, e_o] of every output o and query z with
+    ``rows``^T. An exponent's round-off can leave it ~1e-12 above 0 for a query on a
+    training point; exp of it is 1 + 1e-12, which the variance's clip at 0 absorbs, so
+    it is not clipped here (a pass as costly as the exp)."""
+    n, d = Zq.shape
+    q = np.zeros((3, n, d + 4))
+    q[:, :, :d] = w[:, None, :] * Zq[None, :, :]
+    q[:, :, d] = -0.5 * ((Zq * Zq) @ w.T).T
+    for o in range(3):
+        q[o, :, d + 1 + o] = 1.0
+    arg = q.reshape(3 * n, d + 4) @ rows.T  # (3 n, n_points)
+    return np.exp(arg, out=arg).reshape(3, n, rows.shape[0])
+
+
 def as_query_block(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
     """Queries as an (n, d) block and whether one (d,) query was given."""
     x = np.asarray(features, dtype=np.float64)
@@ -247,8 +282,8 @@ class ResidualPredictor:
         self._Z = np.ascontiguousarray(model.x_train)
         w = 1.0 / model.length_scales**2  # (3, d) diagonal of W per output
         self._w = w
-        # (3N, 2d + 1): row block o gives output o's kernel exponents, one product for all three
-        self._A = kernel_exponent_rows([self._Z] * 3, w)
+        # (N, d + 4): every training point once, the three outputs' exponents in one product
+        self._rows = shared_point_rows(self._Z, w)
         self._alpha = np.ascontiguousarray(model.alpha)  # (3, N)
         self._alpha_s2 = self._alpha * self._s2[:, None]  # folds s2 into alpha: k = s2 e
         self.noise_variance = model.noise_variance_physical()  # (3,) target units^2
@@ -292,32 +327,41 @@ class ResidualPredictor:
                     continue
             self._chol_t[o] = L.T  # F-contiguous view, upper triangular
         self._roll_jac = self.feature_set.roll_jacobian()
+        # d mean_o / d roll = y_scale_o [E_o . (alpha_s2_o * Z c_o) - (E_o . alpha_s2_o) z . c_o]
+        # with c_o = w_o * J / x_scale (J the features' roll Jacobian): two dot products
+        # per output instead of the (n, d) gradient
+        self._roll_c = w * (self._roll_jac * self._inv_x_scale)  # (3, d)
+        self._alpha_roll = np.ascontiguousarray(self._alpha_s2 * (self._roll_c @ self._Z.T))  # (3, N)
 
     # -- core -----------------------------------------------------------------------------
     def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Standardised queries Zq (n, d) and unscaled kernel factors E (3, N, n): k = s2 E."""
+        """Standardised queries Zq (n, d) and unscaled kernel factors E (3, n, N): k = s2 E."""
         Zq = (X - self._x_mean) * self._inv_x_scale
-        return Zq, unscaled_kernels(self._A, Zq, self.n_train)
+        return Zq, shared_point_kernels(self._rows, self._w, Zq)
 
     def _mean_of(self, E: np.ndarray) -> np.ndarray:
-        """Mean (n, 3) from the unscaled kernels E (3, N, n): one matrix product per output
+        """Mean (n, 3) from the unscaled kernels E (3, n, N): one matrix product per output
         (a stacked einsum is several times slower here)."""
-        m = np.empty((E.shape[2], 3))
+        m = np.empty((E.shape[1], 3))
         for o in range(3):
-            m[:, o] = self._alpha_s2[o] @ E[o]
+            m[:, o] = E[o] @ self._alpha_s2[o]
         return m * self._y_scale + self._y_mean
 
     def _reduction(self, E: np.ndarray, need_w: bool) -> tuple[np.ndarray, list[np.ndarray | None]]:
         """q_o = k_o^T K_o^-1 k_o (3, n) and, if ``need_w``, w_o = K_o^-1 k_o (N, n)."""
-        n_q = E.shape[2]
+        n_q = E.shape[1]
         q = np.empty((3, n_q))
         ws: list[np.ndarray | None] = [None, None, None]
         for o in range(3):
             idx = self._ind_idx[o]
             if idx is not None:
-                km = E[o, idx, :] * self._s2[o]  # (M, n) kernel at the subset
-                Linv = self._ind_B[o]  # L_S^-1, lower triangular
-                v = Linv @ km  # type: ignore[operator]
+                Linv = self._ind_B[o]  # L_S^-1 (M, M), lower triangular
+                # v = L_S^-1 k_S; one point as a matrix-vector product (an (M, 1) matrix
+                # product costs about twice as much)
+                if n_q == 1:
+                    v = (Linv @ (E[o, 0, idx] * self._s2[o]))[:, None]  # type: ignore[operator]
+                else:
+                    v = Linv @ (E[o][:, idx].T * self._s2[o])  # type: ignore[operator]
                 q[o] = np.einsum("mn,mn->n", v, v)
                 if need_w:
                     w = np.zeros((self.n_train, n_q))
@@ -326,25 +370,34 @@ class ResidualPredictor:
                 continue
             P = self._proj[o]
             if P is not None:
-                pk = P @ E[o]  # (r, n), unscaled k
+                pk = P @ E[o].T  # (r, n), unscaled k
                 q[o] = self._s2[o] ** 2 * np.einsum("rn,rn->n", pk, pk)
                 if need_w:
                     ws[o] = (P.T @ pk) * self._s2[o]
                 continue
             LT = self._chol_t[o]
             if n_q == 1:
-                k = E[o, :, 0] * self._s2[o]
+                k = E[o, 0] * self._s2[o]
                 v = _trsv(LT, k, lower=0, trans=1)  # L v = k
                 q[o, 0] = v @ v
                 if need_w:
                     ws[o] = _trsv(LT, v, lower=0, trans=0)[:, None]  # L^T w = v
             else:
-                k = np.asfortranarray(E[o] * self._s2[o])
+                k = np.asfortranarray(E[o].T * self._s2[o])
                 v = _trsm(1.0, LT, k, side=0, lower=0, trans_a=1)  # L V = K
                 q[o] = np.einsum("jn,jn->n", v, v)
                 if need_w:
                     ws[o] = _trsm(1.0, LT, v, side=0, lower=0, trans_a=0)
         return q, ws
+
+    def _mean_and_droll(self, E: np.ndarray, Zq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and d mean / d roll (n, 3) each from the unscaled kernels E (3, n, N)."""
+        raw = np.empty((E.shape[1], 3))
+        droll = np.empty((E.shape[1], 3))
+        for o in range(3):
+            raw[:, o] = E[o] @ self._alpha_s2[o]
+            droll[:, o] = E[o] @ self._alpha_roll[o] - raw[:, o] * (Zq @ self._roll_c[o])
+        return raw * self._y_scale + self._y_mean, droll * self._y_scale
 
     def _grad(self, coef: np.ndarray, Zq: np.ndarray, o: int) -> np.ndarray:
         """sum_j coef_jn (Z_j - z_n) W_o  for coef (N, n) -> (n, d), standardised units."""
@@ -365,12 +418,17 @@ class ResidualPredictor:
         include_noise: bool = False,
         mean_grad: bool = False,
         variance_grad: bool = False,
+        mean_roll_grad: bool = False,
     ) -> Prediction:
         """Mean, variance and optional gradients w.r.t. the features (see :class:`Prediction`)."""
         X, single = as_query_block(features, self.dim)
         Zq, E = self._kernel(X)
         n_q = X.shape[0]
-        mean = self._mean_of(E)
+        droll = None
+        if mean_roll_grad:
+            mean, droll = self._mean_and_droll(E, Zq)
+        else:
+            mean = self._mean_of(E)
         q, ws = self._reduction(E, variance_grad)
         var = np.maximum(self._s2[:, None] - q, 0.0).T * self._var_scale  # (n, 3)
         if include_noise:
@@ -379,21 +437,22 @@ class ResidualPredictor:
         if mean_grad:
             mg = np.empty((n_q, 3, self.dim))
             for o in range(3):
-                coef = E[o] * self._alpha_s2[o][:, None]
+                coef = (E[o] * self._alpha_s2[o]).T
                 mg[:, o, :] = self._grad(coef, Zq, o) * (self._y_scale[o] * self._inv_x_scale)
         if variance_grad:
             vg = np.empty((n_q, 3, self.dim))
             for o in range(3):
-                coef = E[o] * self._s2[o] * ws[o]  # type: ignore[operator]
+                coef = E[o].T * self._s2[o] * ws[o]  # type: ignore[operator]
                 g = -2.0 * self._grad(coef, Zq, o) * (self._var_scale[o] * self._inv_x_scale)
                 # where the variance is clipped at zero its gradient is zero too
                 g[(self._s2[o] - q[o]) <= 0.0] = 0.0
                 vg[:, o, :] = g
         if single:
             return Prediction(
-                mean[0], var[0], None if mg is None else mg[0], None if vg is None else vg[0]
+                mean[0], var[0], None if mg is None else mg[0], None if vg is None else vg[0],
+                None if droll is None else droll[0],
             )
-        return Prediction(mean, var, mg, vg)
+        return Prediction(mean, var, mg, vg, droll)
 
     def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
         """:meth:`predict` for an (H, d) block, e.g. the MPC horizon (one matrix product)."""
@@ -407,15 +466,31 @@ class ResidualPredictor:
         mean = self._mean_of(E)
         mg = np.empty((X.shape[0], 3, self.dim))
         for o in range(3):
-            coef = E[o] * self._alpha_s2[o][:, None]
+            coef = (E[o] * self._alpha_s2[o]).T
             mg[:, o, :] = self._grad(coef, Zq, o) * (self._y_scale[o] * self._inv_x_scale)
         return (mean[0], mg[0]) if single else (mean, mg)
 
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
         """d mean / d roll (3,) [target units / rad] with the other features held fixed
         (``FeatureSet.roll_jacobian``); (n, 3) for (n, d) input."""
-        _, g = self.mean_and_grad(features)
-        return g @ self._roll_jac
+        return self.mean_and_roll_grad(features)[1]
+
+    def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mean (n, 3), latent variance (3,) of query 0) for (n, d) queries, from one
+        kernel evaluation: a state and the points ahead of it, of which only the state's
+        variance is asked (the variance is the costly part of a query)."""
+        X, _ = as_query_block(features, self.dim)
+        _, E = self._kernel(X)
+        q, _ = self._reduction(E[:, :1], False)
+        return self._mean_of(E), np.maximum(self._s2 - q[:, 0], 0.0) * self._var_scale
+
+    def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mean, d mean / d roll): (3,), (3,) for one query; (n, 3), (n, 3) for n. About
+        the cost of :meth:`mean`."""
+        X, single = as_query_block(features, self.dim)
+        Zq, E = self._kernel(X)
+        mean, droll = self._mean_and_droll(E, Zq)
+        return (mean[0], droll[0]) if single else (mean, droll)
 
 
 class ZeroResidual:
@@ -441,6 +516,7 @@ class ZeroResidual:
         include_noise: bool = False,
         mean_grad: bool = False,
         variance_grad: bool = False,
+        mean_roll_grad: bool = False,
     ) -> Prediction:
         X, single = as_query_block(features, self.dim)
         lead = () if single else (X.shape[0],)
@@ -450,6 +526,7 @@ class ZeroResidual:
             np.zeros((*lead, 3)),
             grad if mean_grad else None,
             grad.copy() if variance_grad else None,
+            np.zeros((*lead, 3)) if mean_roll_grad else None,
         )
 
     def predict_batch(self, features: np.ndarray, **kwargs: bool) -> Prediction:
@@ -463,6 +540,14 @@ class ZeroResidual:
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
         X, single = as_query_block(features, self.dim)
         return np.zeros(3) if single else np.zeros((X.shape[0], 3))
+
+    def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m = self.mean(features)
+        return m, np.zeros_like(m)
+
+    def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        X, _ = as_query_block(features, self.dim)
+        return np.zeros((X.shape[0], 3)), np.zeros(3)
 
 
 def benchmark_predictor(

@@ -197,13 +197,13 @@ class SparsePredictor:
         return m[0] if single else m
 
     def predict(self, features: np.ndarray, *, include_noise: bool = False, mean_grad: bool = False,
-                variance_grad: bool = False) -> Prediction:  # fmt: skip
+                variance_grad: bool = False, mean_roll_grad: bool = False) -> Prediction:  # fmt: skip
         """Mean and latent variance (+ the noise if ``include_noise``); ``variance_grad`` is
         not offered by the sparse posterior (the controller never asks it)."""
         if variance_grad:
             raise NotImplementedError("the sparse posterior has no variance gradient")
         X, single = as_query_block(features, self.dim)
-        if X.shape[0] == 1 and not mean_grad:
+        if X.shape[0] == 1 and not (mean_grad or mean_roll_grad):
             mean1, var1 = self._predict_one(X[0], include_noise)
             return Prediction(mean1, var1) if single else Prediction(mean1[None], var1[None])
         Zq, E = self._kernel(X)
@@ -216,10 +216,14 @@ class SparsePredictor:
         var = np.maximum(self._s2[:, None] - quad, 0.0).T * self._var_scale
         if include_noise:
             var = var + self.noise_variance
-        mg = self._mean_grad(E, Zq) if mean_grad else None
+        g = self._mean_grad(E, Zq) if mean_grad or mean_roll_grad else None
+        mg = g if mean_grad else None
+        droll = g @ self._roll_jac if g is not None and mean_roll_grad else None
         if single:
-            return Prediction(mean[0], var[0], None if mg is None else mg[0], None)
-        return Prediction(mean, var, mg, None)
+            return Prediction(
+                mean[0], var[0], None if mg is None else mg[0], None, None if droll is None else droll[0]
+            )
+        return Prediction(mean, var, mg, None, droll)
 
     def _predict_one(self, x: np.ndarray, include_noise: bool) -> tuple[np.ndarray, np.ndarray]:
         """(mean (3,), variance (3,)) of one query (d,): the sums of the batch path as
@@ -250,3 +254,17 @@ class SparsePredictor:
     def mean_grad_roll(self, features: np.ndarray) -> np.ndarray:
         _, g = self.mean_and_grad(features)
         return g @ self._roll_jac
+
+    def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(mean (n, 3), latent variance (3,) of query 0), one kernel evaluation."""
+        X, _ = as_query_block(features, self.dim)
+        _, E = self._kernel(X)
+        quad = np.empty(3)
+        for o in range(3):
+            q = self._R_s2[o] @ E[o, :, 0]
+            quad[o] = q @ q
+        return self._mean(E), np.maximum(self._s2 - quad, 0.0) * self._var_scale
+
+    def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m, g = self.mean_and_grad(features)
+        return m, g @ self._roll_jac

@@ -131,20 +131,16 @@ class GPResidual:
     ) -> ResidualPrediction:
         x = self._features(query)
         trusted = self.trust_ratio is not None
-        grad, var = None, None
+        droll, var = None, None
         if variance or trusted:  # the trust weight needs the variance
-            pred = self.predictor.predict(x, mean_grad=roll_gradient)
-            mean, var, grad = pred.mean, pred.variance, pred.mean_grad
+            pred = self.predictor.predict(x, mean_roll_grad=roll_gradient)
+            mean, var, droll = pred.mean, pred.variance, pred.mean_droll
         elif roll_gradient:  # the BEM's Newton steps: no variance, skip the triangular solves
-            mean, grad = self.predictor.mean_and_grad(x)
+            mean, droll = self.predictor.mean_and_roll_grad(x)
         else:
             mean = self.predictor.mean(x)
         mean = np.atleast_2d(mean)
-        droll = (
-            np.zeros_like(mean)
-            if grad is None
-            else np.atleast_2d(grad @ self.predictor.feature_set.roll_jacobian())
-        )
+        droll = np.zeros_like(mean) if droll is None else np.atleast_2d(droll)
         if trusted:
             w = self.trust_weight(np.atleast_2d(var))
             mean, droll = w * mean, w * droll
@@ -164,18 +160,15 @@ class GPResidual:
         (query 0), the mean alone at the states ahead, every row weighted by the state's
         trust. The variance is the costly part of a query (the low-rank one reads an (N, N)
         projection per point), and only the state's is used."""
-        first = self.predict(query.rows(slice(0, 1)), variance=True, roll_gradient=False)
         n = len(query)
-        if n == 1:
-            return first
-        ahead = query.rows(slice(1, n))
-        mean = np.atleast_2d(self.predictor.mean(self._features(ahead)))
+        mean, var0 = self.predictor.mean_and_first_variance(self._features(query))
+        var0 = var0[None, :]
         if self.trust_ratio is not None:
-            mean = self.trust_weight(first.variance) * mean
+            mean = self.trust_weight(var0) * mean
         if self.rebase:
-            mean = mean + self._shift(ahead, np.asarray(ahead.roll, dtype=float))
-        var = np.repeat(first.variance, n, axis=0)
-        return ResidualPrediction(np.vstack([first.mean, mean]), var, np.zeros_like(var))
+            mean = mean + self._shift(query, np.asarray(query.roll, dtype=float))
+        var = np.repeat(var0, n, axis=0)
+        return ResidualPrediction(mean, var, np.zeros_like(var))
 
 
 def cache_dir() -> Path:

@@ -166,8 +166,9 @@ def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
     )  # fmt: skip
     along = gp.predict_along(q)
     first = gp.predict(q.rows(slice(0, 1)), variance=True, roll_gradient=False)
-    np.testing.assert_array_equal(along.mean[0], first.mean[0])
-    np.testing.assert_array_equal(along.variance, np.repeat(first.variance, n, axis=0))
+    # one kernel evaluation for all rows against one per row: round-off only
+    np.testing.assert_allclose(along.mean[0], first.mean[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(along.variance, np.repeat(first.variance, n, axis=0), rtol=1e-6, atol=1e-10)
     each = gp.predict(q, variance=True, roll_gradient=False)  # each row with its own trust
     w0 = gp.trust_weight(first.variance)[0]
     raw = gp.predictor.mean(gp._features(q.rows(slice(1, n))))

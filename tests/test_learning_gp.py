@@ -135,10 +135,18 @@ def test_mean_and_variance_gradients_match_finite_differences(
         mean, grad = predictor.mean_and_grad(x)
         np.testing.assert_allclose(grad, p.mean_grad, rtol=1e-12)
         np.testing.assert_allclose(mean, p.mean, rtol=1e-12)
-        # d mean / d roll through the feature Jacobian = the roll column
-        np.testing.assert_allclose(
-            predictor.mean_grad_roll(x), p.mean_grad[:, CAUSAL.index("roll")], rtol=1e-12
-        )
+        # d mean / d roll through the feature Jacobian = the roll column (summed in another
+        # order: round-off only)
+        roll_col = p.mean_grad[:, CAUSAL.index("roll")]
+        np.testing.assert_allclose(predictor.mean_grad_roll(x), roll_col, rtol=1e-9, atol=1e-12)
+        pr = predictor.predict(x, mean_roll_grad=True)
+        np.testing.assert_allclose(pr.mean_droll, roll_col, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(pr.mean, p.mean, rtol=1e-12)
+    # one kernel evaluation for a state and the points ahead: the batch's means, the
+    # state's variance
+    mean_along, var_first = predictor.mean_and_first_variance(heldout[:6])
+    np.testing.assert_allclose(mean_along, predictor.mean(heldout[:6]), rtol=1e-12)
+    np.testing.assert_allclose(var_first, predictor.predict(heldout[0]).variance, rtol=1e-6, atol=1e-10)
     batch = predictor.predict_batch(heldout[:15], mean_grad=True, variance_grad=True)
     assert batch.mean_grad is not None and batch.mean_grad.shape == (15, 3, 7)
     single = predictor.predict(heldout[3], mean_grad=True, variance_grad=True)

@@ -64,6 +64,13 @@ def test_sparse_mean_gradient_matches_finite_difference(model: ResidualGP) -> No
         [(sp.mean(x + e) - sp.mean(x - e)) / (2 * e[i]) for i, e in enumerate(np.diag(eps))], axis=1
     )
     np.testing.assert_allclose(g, num, rtol=1e-4, atol=1e-7 * np.abs(g).max())
+    # the roll derivative, and the state's variance beside the means ahead
+    pr = sp.predict(x, mean_roll_grad=True)
+    np.testing.assert_allclose(pr.mean_droll, g @ sp.feature_set.roll_jacobian(), rtol=1e-12)
+    X = synthetic_dataset(5, 8).features
+    mean_along, var_first = sp.mean_and_first_variance(X)
+    np.testing.assert_allclose(mean_along, sp.mean(X), rtol=1e-12)
+    np.testing.assert_allclose(var_first, sp.predict(X[0]).variance, rtol=1e-6, atol=1e-10)
 
 
 def test_batch_equals_single_queries(model: ResidualGP) -> None:
