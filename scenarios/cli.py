@@ -14,6 +14,7 @@ Subcommands::
     skistunt scenes random [--plant analytic|twin] [--n N] [--seed S] [--out DIR]
     skistunt bench [--json] [--cycles N]                  (scenarios.bench.main(args))
     skistunt collect|train|evaluate [ARGS ...]            (scenarios.learning_cli.<cmd>(argv))
+    skistunt gp-recipe --out DIR [ARGS ...]               (scenarios.gp_recipe.main(argv))
 
 Exit codes: 0 success; 1 ran but failed a safety or success criterion; 2 bad input
 (one line ``skistunt: error: ...`` on stderr, no traceback); 130 interrupted (the
@@ -226,8 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
         ("collect", "collect excitation data on a plant"),
         ("train", "fit the GP residual model"),
         ("evaluate", "evaluate a GP model on held-out data"),
+        ("gp-recipe", "the twin's GP in rounds with the GP in the loop"),
     ):
-        # The lead's learning CLI parses its own options: pass everything through.
+        # The learning commands parse their own options: pass everything through.
         p = sub.add_parser(name, help=text, add_help=False)
         p.add_argument("args", nargs=argparse.REMAINDER)
     return parser
@@ -506,6 +508,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 
 def _cmd_learning(args: argparse.Namespace) -> int:
+    if args.command == "gp-recipe":
+        return int(_lazy("scenarios.gp_recipe", f"'{PROG} gp-recipe'").main(list(args.args)))
     mod = _lazy("scenarios.learning_cli", f"'{PROG} {args.command}'")
     fn = getattr(mod, args.command, None)
     if fn is None:
@@ -513,7 +517,7 @@ def _cmd_learning(args: argparse.Namespace) -> int:
     return int(fn(list(args.args)))
 
 
-LEARNING_COMMANDS = ("collect", "train", "evaluate")
+LEARNING_COMMANDS = ("collect", "train", "evaluate", "gp-recipe")
 COMMANDS = {
     "list": _cmd_list,
     "run": _cmd_run,
@@ -524,6 +528,7 @@ COMMANDS = {
     "collect": _cmd_learning,
     "train": _cmd_learning,
     "evaluate": _cmd_learning,
+    "gp-recipe": _cmd_learning,
 }
 
 
