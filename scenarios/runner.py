@@ -77,6 +77,7 @@ def make_plant(spec: ScenarioSpec, plant_name: str) -> Plant:
     kwargs: dict[str, Any] = {
         "randomize": tw.randomize,
         "mass_scale": tw.mass_scale,
+        "com_height_scale": tw.com_height_scale,
         "phi_g_error": math.radians(tw.phi_g_error_deg),
     }
     for key in ("friction", "servo_delay_s", "sensor_noise"):

@@ -65,6 +65,7 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
     [twin]       randomize          bool   domain randomisation per seed             (false)
                  friction           float  tyre friction coefficient, > 0   (model default)
                  mass_scale         float  chassis mass multiplier, > 0                  (1)
+                 com_height_scale   float  CoM height multiplier, in [0.5, 1.5]          (1)
                  servo_delay_s      float  steering servo delay [s], >= 0   (model default)
                  sensor_noise       float  multiplier of the twin's sensor noise, >= 0
                                                                              (twin default)
@@ -238,6 +239,7 @@ class TwinSpec:
     randomize: bool = False
     friction: float | None = None
     mass_scale: float = 1.0
+    com_height_scale: float = 1.0
     servo_delay_s: float | None = None
     sensor_noise: float | None = None
     phi_g_error_deg: float = 0.0
@@ -546,6 +548,7 @@ def parse_scenario(
         randomize=tt.bool("randomize", False),
         friction=tt.float("friction", None, gt=0.0),
         mass_scale=tt.float("mass_scale", 1.0, gt=0.0),
+        com_height_scale=tt.float("com_height_scale", 1.0, ge=0.5, le=1.5),
         servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
         sensor_noise=tt.float("sensor_noise", None, ge=0.0),
         phi_g_error_deg=tt.float("phi_g_error_deg", 0.0, ge=-10.0, le=10.0),

@@ -85,6 +85,23 @@ def test_twin_config_rejects_bad_values() -> None:
         TwinConfig(friction=-1.0)
     with pytest.raises(PlantConfigError, match="sensor_noise"):
         TwinConfig(sensor_noise=float("nan"))
+    with pytest.raises(PlantConfigError, match="com_height_scale"):
+        TwinConfig(com_height_scale=2.0)
+
+
+@pytest.mark.parametrize("scale", [0.85, 1.15])
+def test_com_height_scale_scales_the_measured_com_height(scale: float) -> None:
+    """The truck's CoM height above the contact plane scales by the factor; the mass, the
+    CoM's place along and across the contact line do not change."""
+    from twin.mujoco_twin import TruckTwin, TwinConfig
+
+    nominal = TruckTwin(TwinConfig())
+    moved = TruckTwin(TwinConfig(com_height_scale=scale))
+    for tw in (nominal, moved):
+        tw.reset(StartPose(x=0.0, y=0.0, yaw=0.0, speed=0.0, mode="four-wheel"), seed=0)
+    a, b = measure_truck_params(nominal.model), measure_truck_params(moved.model)
+    assert b.z_g == pytest.approx(scale * a.z_g, rel=1e-9)
+    assert (b.mass, b.x_g, b.y_g) == pytest.approx((a.mass, a.x_g, a.y_g), rel=1e-9)
 
 
 def test_start_inside_obstacle_raises_config_error() -> None:

@@ -67,7 +67,10 @@ class TwinConfig:
     """Configuration of the twin.  Field names match the scenario files' ``[twin]`` section.
 
     ``friction`` is the tyres' absolute Coulomb mu (> y_G / z_G = 0.86 for a sharp-turn
-    initiation); ``mass_scale`` scales every truck body's mass and inertia; ``servo_delay_s``
+    initiation); ``mass_scale`` scales every truck body's mass and inertia;
+    ``com_height_scale`` scales the truck's CoM height z_G above the wheels' contact plane
+    (the chassis body's CoM moved up by (s - 1) z_G m_truck / m_chassis; the balance angle
+    changes with it, atan(y_G / z_G), while the controller keeps the nominal one); ``servo_delay_s``
     delays each steering/speed command; ``sensor_noise`` scales ``NOISE_STD`` (0 = off);
     ``randomize`` draws the ranges of ``twin.randomize`` from the reset seed.
     """
@@ -76,6 +79,7 @@ class TwinConfig:
     randomize: bool = False
     friction: float = 1.2
     mass_scale: float = 1.0
+    com_height_scale: float = 1.0
     servo_delay_s: float = 0.0
     sensor_noise: float = 0.0
     sensor_delay_s: float = 0.0
@@ -97,6 +101,10 @@ class TwinConfig:
             v = getattr(self, key)
             if not (math.isfinite(v) and v > 0):
                 raise PlantConfigError(f"twin.{key} must be finite and > 0, got {v!r}")
+        if not (math.isfinite(self.com_height_scale) and 0.5 <= self.com_height_scale <= 1.5):
+            raise PlantConfigError(
+                f"twin.com_height_scale must be in [0.5, 1.5], got {self.com_height_scale!r}"
+            )
         if not (math.isfinite(self.phi_g_error) and abs(self.phi_g_error) <= math.radians(10)):
             raise PlantConfigError(
                 f"twin.phi_g_error must be within +-10 deg, got {self.phi_g_error!r} rad"
@@ -240,6 +248,10 @@ class TruckTwin:
         self.ids = _Ids.resolve(self.model)
         self.nominal = rnd.NominalSnapshot.take(self.model)
         self.params = params or measure_truck_params(self.model)
+        # [m] the chassis CoM shift that moves the whole truck's CoM by z_G (com_height_scale)
+        truck_mass = float(self.nominal.body_mass.sum())
+        chassis_mass = float(self.model.body_mass[self.nominal.chassis_id])
+        self._com_dz_unit = measure_truck_params(self.model).z_g * truck_mass / chassis_mass
         self.phi_g = self.params.phi_g
         self._stop_tilt = training_wheel_stop_tilt(self.model)
         self.wheel_radius = float(self.model.geom_size[self.model.geom(names.tyre("rr")).id, 0])
@@ -283,7 +295,8 @@ class TruckTwin:
         )
         self._noise_key = int(noise_seq.generate_state(1)[0])
         rnd.apply(m, d, self.nominal, self._sample, mass_scale=self.config.mass_scale,
-                  friction=self.config.friction)  # fmt: skip
+                  friction=self.config.friction,
+                  com_dz=(self.config.com_height_scale - 1.0) * self._com_dz_unit)  # fmt: skip
         mujoco.mj_resetData(m, d)
 
         tilt = start.roll + self.phi_g if start.mode == "two-wheel" else 0.0

@@ -111,13 +111,15 @@ def apply(
     *,
     mass_scale: float = 1.0,
     friction: float = 1.0,
+    com_dz: float = 0.0,
 ) -> None:
     """Restore the nominal model, then apply config scales and the sample; recompute the
-    derived constants (mj_setConst) so the solver sees the new masses."""
+    derived constants (mj_setConst) so the solver sees the new masses. ``com_dz`` [m]: the
+    config's shift of the chassis CoM along the chassis z axis, added to the sample's."""
     k = mass_scale * sample.mass_scale
     model.body_mass[nominal.body_ids] = nominal.body_mass * k
     model.body_inertia[nominal.body_ids] = nominal.body_inertia * k
-    model.body_ipos[nominal.chassis_id] = nominal.chassis_ipos + np.array([0.0, 0.0, sample.com_dz])
+    model.body_ipos[nominal.chassis_id] = nominal.chassis_ipos + np.array([0.0, 0.0, sample.com_dz + com_dz])
     fr = nominal.tyre_friction.copy()
     fr[:, 0] = friction * sample.friction_scale  # absolute tyre mu (config) x sample
     model.geom_friction[nominal.tyre_ids] = fr
