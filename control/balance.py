@@ -129,7 +129,7 @@ class Balance:
                     stv = steer_of(u)
                     rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
                     q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
-                    mu = float(self.residual.predict(q, variance=False, roll_gradient=False).mean[0, 2])
+                    mu = float(self.residual.predict_roll(q)[0][0])
                     u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
         elif phase == "initiate":
             u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
@@ -195,8 +195,8 @@ class Balance:
         truck is an inverted pendulum, gravity's roll slope m g l_G cos(roll) / J_t > 0; a
         learned slope may take away at most half of it, or the equilibrium would jump."""
         q = ResidualQuery.single(obs.x_dot, obs.y_dot, around, 0.0, steer, obs.speed, 0.0)
-        pred = self.residual.predict(q, variance=False)
-        mu0, dmu0 = float(pred.mean[0, 2]), float(pred.dmean_droll[0, 2])
+        mean, droll = self.residual.predict_roll(q)
+        mu0, dmu0 = float(mean[0]), float(droll[0])
         p = self.p
         slope = p.mass * p.gravity * p.l_g * math.cos(around) / p.roll_inertia
         dmu0 = max(dmu0, -0.5 * slope)

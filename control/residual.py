@@ -75,6 +75,12 @@ class ResidualModel(Protocol):
         ``roll_gradient``). Skipping what is not needed keeps the 20 ms loop cheap."""
         ...
 
+    def predict_roll(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
+        """The roll residual alone [rad/s^2] (n,) and its derivative w.r.t. the roll
+        [1/s^2] (n,), each query weighted by its own trust, as ``predict``'s column 2: what
+        the BEM and the roll law need, at a third of the cost."""
+        ...
+
     def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
         """Along a predicted trajectory: query 0 is the state, the rest the states ahead of it.
         Mean (n, 3) at every query; the variance is the state's, in every row (the states
@@ -96,3 +102,6 @@ class ZeroResidual:
 
     def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
         return self.predict(query, variance=False, roll_gradient=False)
+
+    def predict_roll(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros(len(query)), np.zeros(len(query))

@@ -113,6 +113,10 @@ class ResidualModel(Protocol):
 
     def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
+    def output_prediction(
+        self, features: np.ndarray, output: int, *, variance: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]: ...
+
 
 def _inducing_factors(
     L: np.ndarray, noise: float, s2: float, m: int
@@ -349,46 +353,42 @@ class ResidualPredictor:
 
     def _reduction(self, E: np.ndarray, need_w: bool) -> tuple[np.ndarray, list[np.ndarray | None]]:
         """q_o = k_o^T K_o^-1 k_o (3, n) and, if ``need_w``, w_o = K_o^-1 k_o (N, n)."""
-        n_q = E.shape[1]
-        q = np.empty((3, n_q))
+        q = np.empty((3, E.shape[1]))
         ws: list[np.ndarray | None] = [None, None, None]
         for o in range(3):
-            idx = self._ind_idx[o]
-            if idx is not None:
-                Linv = self._ind_B[o]  # L_S^-1 (M, M), lower triangular
-                # v = L_S^-1 k_S; one point as a matrix-vector product (an (M, 1) matrix
-                # product costs about twice as much)
-                if n_q == 1:
-                    v = (Linv @ (E[o, 0, idx] * self._s2[o]))[:, None]  # type: ignore[operator]
-                else:
-                    v = Linv @ (E[o][:, idx].T * self._s2[o])  # type: ignore[operator]
-                q[o] = np.einsum("mn,mn->n", v, v)
-                if need_w:
-                    w = np.zeros((self.n_train, n_q))
-                    w[idx] = Linv.T @ v  # type: ignore[union-attr]  # = K_SS^-1 k_S
-                    ws[o] = w
-                continue
-            P = self._proj[o]
-            if P is not None:
-                pk = P @ E[o].T  # (r, n), unscaled k
-                q[o] = self._s2[o] ** 2 * np.einsum("rn,rn->n", pk, pk)
-                if need_w:
-                    ws[o] = (P.T @ pk) * self._s2[o]
-                continue
-            LT = self._chol_t[o]
-            if n_q == 1:
-                k = E[o, 0] * self._s2[o]
-                v = _trsv(LT, k, lower=0, trans=1)  # L v = k
-                q[o, 0] = v @ v
-                if need_w:
-                    ws[o] = _trsv(LT, v, lower=0, trans=0)[:, None]  # L^T w = v
-            else:
-                k = np.asfortranarray(E[o].T * self._s2[o])
-                v = _trsm(1.0, LT, k, side=0, lower=0, trans_a=1)  # L V = K
-                q[o] = np.einsum("jn,jn->n", v, v)
-                if need_w:
-                    ws[o] = _trsm(1.0, LT, v, side=0, lower=0, trans_a=0)
+            q[o], ws[o] = self._reduction_of(E[o], o, need_w)
         return q, ws
+
+    def _reduction_of(self, Eo: np.ndarray, o: int, need_w: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """q_o (n,) and w_o (N, n) or None for output o's unscaled kernels Eo (n, N)."""
+        n_q = Eo.shape[0]
+        idx = self._ind_idx[o]
+        if idx is not None:
+            Linv = self._ind_B[o]  # L_S^-1 (M, M), lower triangular
+            # v = L_S^-1 k_S; one point as a matrix-vector product (an (M, 1) matrix
+            # product costs about twice as much)
+            if n_q == 1:
+                v = (Linv @ (Eo[0, idx] * self._s2[o]))[:, None]  # type: ignore[operator]
+            else:
+                v = Linv @ (Eo[:, idx].T * self._s2[o])  # type: ignore[operator]
+            w = None
+            if need_w:
+                w = np.zeros((self.n_train, n_q))
+                w[idx] = Linv.T @ v  # type: ignore[union-attr]  # = K_SS^-1 k_S
+            return np.einsum("mn,mn->n", v, v), w
+        P = self._proj[o]
+        if P is not None:
+            pk = P @ Eo.T  # (r, n), unscaled k
+            w = (P.T @ pk) * self._s2[o] if need_w else None
+            return self._s2[o] ** 2 * np.einsum("rn,rn->n", pk, pk), w
+        LT = self._chol_t[o]
+        if n_q == 1:
+            v = _trsv(LT, Eo[0] * self._s2[o], lower=0, trans=1)  # L v = k
+            w = _trsv(LT, v, lower=0, trans=0)[:, None] if need_w else None  # L^T w = v
+            return np.array([v @ v]), w
+        V = _trsm(1.0, LT, np.asfortranarray(Eo.T * self._s2[o]), side=0, lower=0, trans_a=1)
+        w = _trsm(1.0, LT, V, side=0, lower=0, trans_a=0) if need_w else None
+        return np.einsum("jn,jn->n", V, V), w
 
     def _mean_and_droll(self, E: np.ndarray, Zq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean and d mean / d roll (n, 3) each from the unscaled kernels E (3, n, N)."""
@@ -484,6 +484,30 @@ class ResidualPredictor:
         q, _ = self._reduction(E[:, :1], False)
         return self._mean_of(E), np.maximum(self._s2 - q[:, 0], 0.0) * self._var_scale
 
+    def output_prediction(
+        self, features: np.ndarray, output: int, *, variance: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """One output's (mean (n,), latent variance (n,) or None, d mean / d roll (n,)) for
+        (n, d) queries: a third of the kernels and of the variance's reads of
+        :meth:`predict` (the BEM asks the roll output alone)."""
+        X, _ = as_query_block(features, self.dim)
+        o = output
+        Zq = (X - self._x_mean) * self._inv_x_scale
+        d = self.dim
+        q = np.zeros((X.shape[0], d + 4))
+        q[:, :d] = self._w[o] * Zq
+        q[:, d] = -0.5 * (Zq * Zq) @ self._w[o]
+        q[:, d + 1 + o] = 1.0
+        e = q @ self._rows.T  # (n, N)
+        np.exp(e, out=e)
+        raw = e @ self._alpha_s2[o]
+        droll = (e @ self._alpha_roll[o] - raw * (Zq @ self._roll_c[o])) * self._y_scale[o]
+        mean = raw * self._y_scale[o] + self._y_mean[o]
+        if not variance:
+            return mean, None, droll
+        qv, _ = self._reduction_of(e, o)
+        return mean, np.maximum(self._s2[o] - qv, 0.0) * self._var_scale[o], droll
+
     def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(mean, d mean / d roll): (3,), (3,) for one query; (n, 3), (n, 3) for n. About
         the cost of :meth:`mean`."""
@@ -548,6 +572,13 @@ class ZeroResidual:
     def mean_and_first_variance(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         X, _ = as_query_block(features, self.dim)
         return np.zeros((X.shape[0], 3)), np.zeros(3)
+
+    def output_prediction(
+        self, features: np.ndarray, output: int, *, variance: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        X, _ = as_query_block(features, self.dim)
+        z = np.zeros(X.shape[0])
+        return z, (z.copy() if variance else None), z.copy()
 
 
 def benchmark_predictor(

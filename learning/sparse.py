@@ -265,6 +265,15 @@ class SparsePredictor:
             quad[o] = q @ q
         return self._mean(E), np.maximum(self._s2 - quad, 0.0) * self._var_scale
 
+    def output_prediction(
+        self, features: np.ndarray, output: int, *, variance: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+        """One output's (mean (n,), latent variance (n,) or None, d mean / d roll (n,))."""
+        X, _ = as_query_block(features, self.dim)
+        p = self.predict(X, mean_roll_grad=True)
+        assert p.mean_droll is not None
+        return p.mean[:, output], (p.variance[:, output] if variance else None), p.mean_droll[:, output]
+
     def mean_and_roll_grad(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m, g = self.mean_and_grad(features)
         return m, g @ self._roll_jac

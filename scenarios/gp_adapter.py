@@ -115,12 +115,13 @@ class GPResidual:
         ctrl = nominal_accelerations(self._ctrl_params, variant="simplified", **common)  # type: ignore[arg-type]
         return gp - ctrl
 
-    def trust_weight(self, variance: np.ndarray) -> np.ndarray:
+    def trust_weight(self, variance: np.ndarray, output: int | None = None) -> np.ndarray:
         """w in [0, 1] per query and output (module docstring), from the latent variance
-        (n, 3) and the GP's prior variance."""
+        (n, 3) and the GP's prior variance; of one ``output`` for its variance (n,)."""
         assert self.trust_ratio is not None and self._prior_var is not None
         lo, hi = self.trust_ratio
-        r = np.sqrt(np.maximum(variance, 0.0) / self._prior_var)
+        prior = self._prior_var if output is None else self._prior_var[output]
+        r = np.sqrt(np.maximum(variance, 0.0) / prior)
         return np.clip((hi - r) / (hi - lo), 0.0, 1.0)
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
@@ -154,6 +155,23 @@ class GPResidual:
                     self._shift(query, roll + eps) - self._shift(query, roll - eps)
                 ) / (2 * eps)
         return ResidualPrediction(mean, var, droll)
+
+    def predict_roll(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
+        """``control.residual.ResidualModel.predict_roll``: :meth:`predict`'s roll column
+        (mean and d / d roll, trust-weighted and re-based) from the roll output alone."""
+        x = self._features(query)
+        trusted = self.trust_ratio is not None
+        mean, var, droll = self.predictor.output_prediction(x, 2, variance=trusted)
+        if trusted:
+            assert var is not None
+            w = self.trust_weight(var, 2)
+            mean, droll = w * mean, w * droll
+        if self.rebase:
+            roll = np.asarray(query.roll, dtype=float)
+            mean = mean + self._shift(query, roll)[:, 2]
+            eps = 1e-6  # [rad], as in predict
+            droll = droll + (self._shift(query, roll + eps)[:, 2] - self._shift(query, roll - eps)[:, 2]) / (2 * eps)
+        return mean, droll
 
     def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
         """``control.residual.ResidualModel.predict_along``: mean and variance at the state

@@ -34,6 +34,10 @@ class RecordingResidual:
     def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
         return self.predict(query)
 
+    def predict_roll(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
+        p = self.predict(query)
+        return p.mean[:, 2], p.dmean_droll[:, 2]
+
 
 def _state(t: float, steer: float) -> TruckState:
     v = 2.5

@@ -166,6 +166,11 @@ def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
     )  # fmt: skip
     along = gp.predict_along(q)
     first = gp.predict(q.rows(slice(0, 1)), variance=True, roll_gradient=False)
+    # the roll column alone, each row with its own trust, as predict gives it
+    roll_mean, roll_d = gp.predict_roll(q)
+    whole = gp.predict(q, variance=False, roll_gradient=True)
+    np.testing.assert_allclose(roll_mean, whole.mean[:, 2], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(roll_d, whole.dmean_droll[:, 2], rtol=1e-7, atol=1e-9)
     # one kernel evaluation for all rows against one per row: round-off only
     np.testing.assert_allclose(along.mean[0], first.mean[0], rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(along.variance, np.repeat(first.variance, n, axis=0), rtol=1e-6, atol=1e-10)

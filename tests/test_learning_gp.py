@@ -147,6 +147,13 @@ def test_mean_and_variance_gradients_match_finite_differences(
     mean_along, var_first = predictor.mean_and_first_variance(heldout[:6])
     np.testing.assert_allclose(mean_along, predictor.mean(heldout[:6]), rtol=1e-12)
     np.testing.assert_allclose(var_first, predictor.predict(heldout[0]).variance, rtol=1e-6, atol=1e-10)
+    # one output alone: predict's column, at a third of the kernels
+    whole = predictor.predict(heldout[:6], mean_roll_grad=True)
+    for o in range(3):
+        mu_o, var_o, droll_o = predictor.output_prediction(heldout[:6], o)
+        np.testing.assert_allclose(mu_o, whole.mean[:, o], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(var_o, whole.variance[:, o], rtol=1e-6, atol=1e-10)
+        np.testing.assert_allclose(droll_o, whole.mean_droll[:, o], rtol=1e-9, atol=1e-12)
     batch = predictor.predict_batch(heldout[:15], mean_grad=True, variance_grad=True)
     assert batch.mean_grad is not None and batch.mean_grad.shape == (15, 3, 7)
     single = predictor.predict(heldout[3], mean_grad=True, variance_grad=True)

@@ -71,6 +71,11 @@ def test_sparse_mean_gradient_matches_finite_difference(model: ResidualGP) -> No
     mean_along, var_first = sp.mean_and_first_variance(X)
     np.testing.assert_allclose(mean_along, sp.mean(X), rtol=1e-12)
     np.testing.assert_allclose(var_first, sp.predict(X[0]).variance, rtol=1e-6, atol=1e-10)
+    mu2, var2, droll2 = sp.output_prediction(X, 2)
+    whole = sp.predict(X, mean_roll_grad=True)
+    np.testing.assert_allclose(mu2, whole.mean[:, 2], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(var2, whole.variance[:, 2], rtol=1e-12)
+    np.testing.assert_allclose(droll2, whole.mean_droll[:, 2], rtol=1e-12)
 
 
 def test_batch_equals_single_queries(model: ResidualGP) -> None:
