@@ -60,7 +60,12 @@ class RecipeConfig:
     heldout_samples: int = 1000
     heldout_seed: int = 1
     kernel_samples: int = 1000
-    features: str = "causal_no_rate"
+    # With the steer rate: on the twin the roll residual's largest part is the yaw
+    # acceleration the steer rate drives (the x_G term the paper's nominal drops); without
+    # it the excitation's roll residual is noise to the GP (a fit on E + D_0 without it cut
+    # the held-out roll_dd error by 7 %). The controller asks each state at its own steer
+    # rate (controller.gp_steer_rate).
+    features: str = "causal"
     policy: tuple[str, ...] = POLICY
     runs: int = 8  # per scenario and round
     policy_seed: int = 1000
