@@ -238,11 +238,15 @@ class SkiStuntController:
             ahead = np.tile([obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate], (h - 1, 1))
             v = np.full(h - 1, obs.speed)
             steer = np.full(h - 1, obs.steer)
+        steers = np.concatenate([[obs.steer], steer])
+        if lc.gp_steer_rate == "measured":  # each predicted state at its planned steer's rate
+            rates = np.concatenate([[rate], np.diff(steers) / cfg.dt])
+        else:
+            rates = np.zeros(h)
         q = ResidualQuery(
             x_dot=np.concatenate([[obs.x_dot], ahead[:, 2]]), y_dot=np.concatenate([[obs.y_dot], ahead[:, 3]]),
             roll=np.concatenate([[obs.roll], ahead[:, 4]]), roll_rate=np.concatenate([[obs.roll_rate], ahead[:, 5]]),
-            steer=np.concatenate([[obs.steer], steer]), speed=np.concatenate([[obs.speed], v]),
-            steer_rate=np.concatenate([[rate], np.zeros(h - 1)]),
+            steer=steers, speed=np.concatenate([[obs.speed], v]), steer_rate=rates,
         )  # fmt: skip
         pred = self.residual.predict_along(q)
         mean = pred.mean  # (H, 3)

@@ -191,14 +191,9 @@ def write_trajectory_csv(path: str | Path, trajectory: Mapping[str, Any]) -> Pat
     names = list(cols)
     lines = [",".join(names)]
     if names:
-        n = len(cols[names[0]])
-        fmt = [
-            (lambda v: "1" if v else "0") if cols[k].dtype == np.bool_ else (lambda v: f"{v:.10g}")
-            for k in names
-        ]
-        arrays = [cols[k].tolist() for k in names]
-        for i in range(n):
-            lines.append(",".join(f(a[i]) for f, a in zip(fmt, arrays, strict=True)))
+        # one %-format per row (bools as %d: 1 / 0; "%.10g" of NaN is "nan")
+        row = ",".join("%d" if cols[k].dtype == np.bool_ else "%.10g" for k in names)
+        lines += [row % r for r in zip(*(cols[k].tolist() for k in names), strict=True)]
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 
