@@ -14,9 +14,10 @@ ones its fit knows least. The recipe closes that loop in rounds (data aggregatio
               not seen, from its own loop); GP_r = GP_0's kernel conditioned on
               E + D_1 + ... + D_r (at most ``max_samples`` points, a seeded random subset)
 
-and stops when a round's on-policy roll_dd error is not ``min_gain`` (relative) below the
-previous round's, or after ``rounds_max`` fits; the shipped model is the round with the least
-on-policy roll_dd error. Every model is also scored on other-seed randomised excitation
+and stops when a round's on-policy roll_dd error ratio (GP rmse / nominal rmse on its own
+loop's data: each round's data differ, and the ratio is what the GP leaves of the nominal
+model's error there) is not ``min_gain`` (relative) below the previous round's, or after
+``rounds_max`` fits; the shipped model is the round with the least ratio. Every model is also scored on other-seed randomised excitation
 data H (``heldout_seed``), the issue's held-out test.
 
 Each step is the ``skistunt collect`` / ``train`` command a user would type (so every data
@@ -120,6 +121,13 @@ def _metrics(model_path: Path, data_path: Path) -> dict[str, Any]:
             "coverage_2sigma": float(m.coverage_2sigma[o]),
         }
     return out
+
+
+def _ratio(rec: RoundRecord) -> float:
+    """rmse of nominal + GP over rmse of the nominal model, roll_dd, on the round's own loop."""
+    assert rec.onpolicy is not None
+    m = rec.onpolicy["roll_dd"]
+    return m["rmse_gp"] / m["rmse_nominal"] if m["rmse_nominal"] > 0 else 1.0
 
 
 def _atomic_json(path: Path, obj: Any) -> None:
@@ -228,19 +236,18 @@ class Recipe:
             d_r, runs = self._collect_policy(r, model)
             rec.onpolicy, rec.onpolicy_runs = _metrics(model, d_r), runs
             self._record()
-            e = rec.onpolicy["roll_dd"]["rmse_gp"]
+            e = _ratio(rec)
             self._say(
-                f"GP_{r - 1}: on-policy roll_dd rmse {e:.3f} (cut "
+                f"GP_{r - 1}: on-policy roll_dd rmse {rec.onpolicy['roll_dd']['rmse_gp']:.3f} (cut "
                 f"{100 * rec.onpolicy['roll_dd']['cut']:.1f} %), held-out cut "
                 f"{100 * rec.heldout['roll_dd']['cut']:.1f} %; its loop {runs['success']}/{runs['runs']}"
             )
             if len(self.rounds) >= 2:
-                prev = self.rounds[-2].onpolicy
-                assert prev is not None
-                if e > (1.0 - cfg.min_gain) * prev["roll_dd"]["rmse_gp"]:
+                prev = _ratio(self.rounds[-2])
+                if e > (1.0 - cfg.min_gain) * prev:
                     self.stop_reason = (
-                        f"round {r - 1}'s on-policy roll_dd rmse {e:.4f} is not {cfg.min_gain:.0%} "
-                        f"below round {r - 2}'s {prev['roll_dd']['rmse_gp']:.4f}"
+                        f"round {r - 1}'s on-policy roll_dd error ratio {e:.4f} is not "
+                        f"{cfg.min_gain:.0%} below round {r - 2}'s {prev:.4f}"
                     )
                     break
             if r > cfg.rounds_max:
@@ -248,7 +255,7 @@ class Recipe:
                 break
             data = [*data, d_r]
             model = self._train(r, data, gp0)
-        best = min(self.rounds, key=lambda x: x.onpolicy["roll_dd"]["rmse_gp"])  # type: ignore[index]
+        best = min(self.rounds, key=_ratio)
         self.chosen = best.round
         self._record()
         chosen = self._finish(out / best.model)
