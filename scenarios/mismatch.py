@@ -2,7 +2,7 @@
 not the truck the nominal model describes.
 
     python -m scenarios.mismatch --out DIR [--scene twin-obstacle] [--seeds 10] [--seed 1]
-                                 [--jobs 2] [--only NAME,...] [--quiet]
+                                 [--jobs 2] [--only NAME,...] [--gp FILE] [--quiet]
 
 Each mismatch (``MISMATCHES``: mass, CoM height, balance-angle calibration, tyre friction,
 servo delay) is a twin key of the scenario files set to each of its levels, on top of the
@@ -106,13 +106,13 @@ def cell_stats(rows: list[dict[str, str]], roll_rate_max_deg_s: float) -> dict[s
 
 
 def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set[str] | None,
-              quiet: bool) -> dict[str, Any]:  # fmt: skip
+              quiet: bool, gp: str | None = None) -> dict[str, Any]:  # fmt: skip
     """Run every sweep (skipping finished cases) and return the table (``mismatch.json``)."""
     from control.config import ControllerConfig
     from scenarios.cli import main as cli
 
     rate_max = math.degrees(ControllerConfig().safety.roll_rate_max)
-    table: dict[str, Any] = {"scene": scene, "seeds": seeds, "seed": seed,
+    table: dict[str, Any] = {"scene": scene, "seeds": seeds, "seed": seed, "gp": gp or "default",
                              "roll_rate_max_deg_s": rate_max, "rows": []}  # fmt: skip
     for mm in MISMATCHES:
         if only is not None and mm.name not in only:
@@ -123,6 +123,8 @@ def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set
             argv = ["sweep", scene, "--grid", f"{mm.key}={','.join(str(v) for v in mm.levels)}",
                     "--seeds", str(seeds), "--seed", str(seed), "--jobs", str(jobs),
                     "--no-plots", "--quiet", "--resume", "--out", str(folder), *c.argv()]  # fmt: skip
+            if gp is not None and c.gp:
+                argv += ["--gp", gp]
             if not quiet:
                 print(f"{mm.name} / {c.label}: skistunt {' '.join(argv)}", file=sys.stderr, flush=True)
             code = cli(argv)
@@ -183,6 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default=None, help="comma-separated mismatch names")
+    ap.add_argument("--gp", default=None, help="the GP file of the GP rows (default: the plant's)")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     names = {m.name for m in MISMATCHES}
@@ -193,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--seeds and --jobs must be >= 1")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet)
+    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp)
     table["mismatches"] = [asdict(m) for m in MISMATCHES]
     _atomic_write(out / "mismatch.json", json.dumps(table, indent=2) + "\n")
     md = table_markdown(table)
