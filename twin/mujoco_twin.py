@@ -50,6 +50,7 @@ from twin.interface import (
 from twin.params import measure_truck_params, training_wheel_stop_tilt
 from twin.poses import BodyPoses, body_names, body_poses, truck_body_ids
 from twin.scene import build_scene_spec, compile_spec
+from twin.sensors import RAW_STREAM, SensorReadings, noisy_readings
 
 # Standard deviations of the sensor noise at sensor_noise = 1 (SI, radians), in the order
 # of TruckState fields after t: x, y, yaw, roll, roll_rate, speed, steer, yaw_rate, x_dot, y_dot.
@@ -266,6 +267,7 @@ class TruckTwin:
         self._drive_gains: dict[int, tuple[float, float]] = {}
         self._body_names: tuple[str, ...] | None = None
         self._truck_bodies = frozenset(truck_body_ids(self.model))
+        self._sens_accel: slice | None = None  # resolved by sensor_readings
 
     # ------------------------------------------------------------------ reset
     def reset(self, start: StartPose, seed: int = 0) -> TruckState:
@@ -648,3 +650,51 @@ class TruckTwin:
         from twin.scene import DEFAULT_MODEL_PATH
 
         return DEFAULT_MODEL_PATH
+
+    # ------------------------------------------------------------- raw sensors
+    def sensor_readings(self) -> SensorReadings:
+        """The raw readings at the current physics state (after the last ``reset`` or
+        ``advance``), as a real truck logs them (``twin.sensors``): IMU attitude, gyro and
+        accelerometer in the IMU frame, the stunt-side rear encoder times the tyre radius,
+        the steering pot, the last command sent. Noisy like the observation (its scale,
+        its own stream, keyed by the physics step), never delayed: a log is time-stamped
+        at acquisition, ``sensor_delay_s`` is the control path's latency."""
+        if self._true is None:
+            raise RuntimeError("call reset() first")
+        d, ids = self.data, self.ids
+        if self._sens_accel is None:
+            s = self.model.sensor(names.IMU_ACCEL).id
+            adr = int(self.model.sensor_adr[s])
+            self._sens_accel = slice(adr, adr + 3)
+        sd = d.sensordata
+        sent = self._pending[-1][1] if self._pending else self._command
+        clean = SensorReadings(
+            t=float(d.time),
+            quat=sd[ids.sens_quat].copy(),
+            gyro=sd[ids.sens_gyro].copy(),
+            accel=sd[self._sens_accel].copy(),
+            wheel_speed=float(sd[ids.sens_enc_rr]) * self.wheel_radius,
+            steer=float(sd[ids.sens_steer]),
+            cmd_speed=float(sent.speed),
+            cmd_steer=float(sent.steer),
+        )
+        scale = self.config.sensor_noise * self._sample.noise_scale
+        if scale <= 0:
+            return clean
+        step = round(clean.t / self.model.opt.timestep)
+        rng = np.random.default_rng([self._noise_key, step, RAW_STREAM])
+        return noisy_readings(clean, scale, rng)
+
+    def imu_to_c2(self) -> np.ndarray:
+        """[m] (3,) The vector from the IMU to C2 in the IMU frame: the lever arm a real
+        truck's mounting drawing gives (both are chassis sites; randomisation moves
+        neither)."""
+        m = self.model
+        imu, c2 = m.site(names.IMU).id, self.ids.site_c2
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.site_quat[imu])
+        return rot.reshape(3, 3).T @ (m.site_pos[c2] - m.site_pos[imu])
+
+    def gravity(self) -> np.ndarray:
+        """[m/s^2] (3,) The gravity vector in the world frame (MuJoCo's option)."""
+        return np.array(self.model.opt.gravity, dtype=np.float64)
