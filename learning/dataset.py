@@ -4,13 +4,19 @@
 ``learning.gp.fit_dataset`` fits. Shapes: ``features`` (N, d), ``targets`` (N, 3) with
 columns ``TARGET_NAMES`` = (x_dd, y_dd, roll_dd) [m/s^2, m/s^2, rad/s^2],
 ``samples.data`` (N, len(RAW_COLUMNS)), ``samples.training_wheel`` (N,) bool.
+
+Target source (``TargetSource``). ``"true"``: the raw columns come from the plant's true
+state (``scenarios.excitation``'s central differences). ``"sensor"``: the state columns are
+the plant's observation (what the controller queries with) and the accelerations come from
+its raw sensors (``learning.sensors``), as a real truck gives them; such a set may carry
+``true_samples``, the same rows from the true state, so one run can be scored on both.
 """
 
 from __future__ import annotations
 
 import hashlib
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
@@ -18,6 +24,16 @@ from control.params import TruckParams
 from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
 from learning.residuals import TARGET_NAMES, NominalVariant, check_variant, residual_targets
 from learning.samples import Samples
+
+TargetSource = Literal["true", "sensor"]
+TARGET_SOURCES: tuple[str, ...] = get_args(TargetSource)
+
+
+def check_target_source(source: str) -> TargetSource:
+    """Return ``source`` if known, else raise ``ValueError`` naming the known ones."""
+    if source not in TARGET_SOURCES:
+        raise ValueError(f"unknown target source {source!r}; known: {', '.join(TARGET_SOURCES)}")
+    return source  # type: ignore[return-value]
 
 
 def array_digest(*arrays: np.ndarray) -> str:
@@ -38,6 +54,8 @@ class ResidualDataset:
     ``seeds`` the seeds of whatever generated the data; ``model_hash`` identifies the plant
     model (e.g. sha256 of the MJCF, or ``"analytic-paper"``); ``source`` is free text;
     ``info`` free JSON-serialisable provenance (excitation settings, episodes, ...).
+    ``target_source`` says where ``samples`` come from (module docstring); a ``"sensor"``
+    set may hold ``true_samples``: the same N rows (same flags) from the true state.
     """
 
     feature_set: FeatureSet
@@ -51,10 +69,20 @@ class ResidualDataset:
     source: str = ""
     target_names: tuple[str, ...] = field(default=TARGET_NAMES)
     info: dict[str, Any] = field(default_factory=dict)
+    target_source: TargetSource = "true"
+    true_samples: Samples | None = None
 
     def __post_init__(self) -> None:
         n = len(self.samples)
         check_variant(self.nominal_variant)
+        check_target_source(self.target_source)
+        if self.true_samples is not None:
+            if self.target_source == "true":
+                raise ValueError("true_samples belong to a sensor data set (its samples are true)")
+            if len(self.true_samples) != n or not np.array_equal(
+                self.true_samples.training_wheel, self.samples.training_wheel
+            ):
+                raise ValueError("true_samples must be the same rows as samples (length, flags)")
         if self.features.shape != (n, self.feature_set.dim):
             raise ValueError(
                 f"features shape {self.features.shape} != ({n}, {self.feature_set.dim})"
@@ -90,6 +118,8 @@ class ResidualDataset:
             model_hash=self.model_hash,
             source=self.source,
             info=self.info,
+            target_source=self.target_source,
+            true_samples=None if self.true_samples is None else self.true_samples.select(index),
         )
 
     def without_training_wheel(self) -> ResidualDataset:
@@ -108,6 +138,8 @@ class ResidualDataset:
             model_hash=self.model_hash,
             source=self.source,
             info=self.info,
+            target_source=self.target_source,
+            true_samples=self.true_samples,
         )
 
     def with_nominal(
@@ -123,6 +155,31 @@ class ResidualDataset:
             model_hash=self.model_hash,
             source=self.source,
             info=self.info,
+            target_source=self.target_source,
+            true_samples=self.true_samples,
+        )
+
+    def with_targets(self, source: TargetSource) -> ResidualDataset:
+        """The data set with ``source``'s features and targets: itself if it is that source
+        already; a sensor set's ``true_samples`` (features and targets of the true state,
+        same rows, same nominal model) for ``"true"``. ``ValueError`` when the set lacks it."""
+        check_target_source(source)
+        if source == self.target_source:
+            return self
+        if source == "true" and self.true_samples is not None:
+            return make_dataset(
+                self.true_samples,
+                self.nominal_params,
+                feature_set=self.feature_set,
+                nominal_variant=self.nominal_variant,
+                seeds=self.seeds,
+                model_hash=self.model_hash,
+                source=self.source,
+                info=self.info,
+            )
+        what = "true-state" if self.target_source == "true" else "sensor"
+        raise ValueError(
+            f"has {what} targets only (collect --targets sensor records the true ones beside)"
         )
 
     def params_dict(self) -> dict[str, float]:
@@ -139,9 +196,12 @@ def make_dataset(
     model_hash: str = "",
     source: str = "",
     info: dict[str, Any] | None = None,
+    target_source: TargetSource = "true",
+    true_samples: Samples | None = None,
 ) -> ResidualDataset:
     """A data set of ``samples``: features by ``feature_set.build``, targets by
-    ``learning.residuals.residual_targets`` against ``nominal_params``."""
+    ``learning.residuals.residual_targets`` against ``nominal_params`` (the same two
+    functions whatever the ``target_source``)."""
     fs = get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
     return ResidualDataset(
         feature_set=fs,
@@ -154,6 +214,8 @@ def make_dataset(
         model_hash=model_hash,
         source=source,
         info=dict(info or {}),
+        target_source=target_source,
+        true_samples=true_samples,
     )
 
 

@@ -34,8 +34,19 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from learning.samples import RAW_COLUMNS, RAW_UNITS, Samples
+
+
+def _names(columns: object) -> frozenset[str]:
+    """The column names ``columns`` holds: a Samples every raw column, a mapping its keys,
+    another object its attributes."""
+    if isinstance(columns, Samples):
+        return frozenset(RAW_COLUMNS)
+    if isinstance(columns, Mapping):
+        return frozenset(columns)
+    return frozenset(dir(columns))
 
 
 @dataclass(frozen=True)
@@ -72,19 +83,32 @@ class FeatureSet:
             raise ValueError(f"feature set {self.name!r} has no column {column!r}") from None
 
     def build(self, samples: Samples) -> np.ndarray:
-        """Feature matrix, shape ``(N, dim)``, float64."""
-        return np.column_stack([samples[c] for c in self.columns]).astype(np.float64, copy=False)
+        """Feature matrix, shape ``(N, dim)``, float64: :meth:`build_from_columns` of the
+        samples' columns (data sets are built with it)."""
+        return self.build_from_columns(samples)
 
-    def build_from_columns(self, columns: Mapping[str, np.ndarray | float]) -> np.ndarray:
-        """Feature matrix ``(N, dim)`` from named ``(N,)`` arrays (or scalars) holding at least
-        this set's columns (extra names are ignored). One query point gives ``(1, dim)``."""
-        missing = [c for c in self.columns if c not in columns]
-        if missing:
-            raise KeyError(f"feature set {self.name!r} needs columns {missing}")
-        cols = np.broadcast_arrays(
-            *[np.asarray(columns[c], dtype=np.float64) for c in self.columns]
-        )
-        return np.column_stack([np.atleast_1d(c) for c in cols])
+    def build_from_columns(self, columns: Mapping[str, ArrayLike] | Samples | object) -> np.ndarray:
+        """Feature matrix ``(N, dim)`` float64 from this set's columns, each ``(N,)`` or a
+        scalar (broadcast), taken by name from ``columns``: a mapping, a :class:`Samples`, or
+        any object holding them as attributes (a ``control.residual.ResidualQuery``, a
+        ``TruckState``). Extra names are ignored; one query point gives ``(1, dim)``.
+
+        The one feature function: training data (``build``, ``make_dataset``) and the
+        controller's queries both go through it, so a query made from the same observed
+        state and steer rate as a training row gives that row's features bit for bit."""
+        try:
+            if isinstance(columns, Mapping | Samples):
+                vals = [np.asarray(columns[c], dtype=np.float64) for c in self.columns]
+            else:
+                vals = [np.asarray(getattr(columns, c), dtype=np.float64) for c in self.columns]
+        except (KeyError, AttributeError):
+            have = _names(columns)
+            missing = [c for c in self.columns if c not in have]
+            raise KeyError(f"feature set {self.name!r} needs columns {missing}") from None
+        n = vals[0].shape
+        if len(n) != 1 or any(v.shape != n for v in vals):  # scalars or mixed: broadcast
+            vals = [np.atleast_1d(v) for v in np.broadcast_arrays(*vals)]
+        return np.stack(vals, axis=1)
 
     def vector(self, **values: float) -> np.ndarray:
         """One feature vector, shape ``(dim,)``, from keyword values (e.g. inside the MPC)."""

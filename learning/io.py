@@ -20,7 +20,12 @@ training_wheel     bool         (N,)
 
 JSON: ``schema_version, kind, feature_set, feature_names, target_names, raw_names, units
 {features, targets, raw}, nominal_variant, nominal_params, seeds, model_hash, source,
-n_samples, info`` (free provenance, e.g. the excitation settings; v2) ``, content_hash``.
+n_samples, info`` (free provenance, e.g. the excitation settings; v2) ``, content_hash``,
+and ``targets`` (``"true"`` or ``"sensor"``, ``learning.dataset.TargetSource``; absent in
+older files: ``"true"``) with ``true_raw`` (bool): a sensor data set may add the array
+``raw_true`` float64 (N, len(RAW_COLUMNS)), the same rows from the true state (its flags are
+``training_wheel``). Readers that predate ``raw_true`` refuse such a file by its unexpected
+array; every file they wrote loads here unchanged.
 
 Model (``kind = "residual_gp"``): float64 arrays ``x_mean (d,), x_scale (d,), y_mean (3,),
 y_scale (3,), x_train (N, d), alpha (3, N), chol (3, N, N) lower, length_scales (3, d),
@@ -67,7 +72,7 @@ from typing import Any
 import numpy as np
 
 from control.params import TruckParams
-from learning.dataset import ResidualDataset, array_digest
+from learning.dataset import ResidualDataset, array_digest, check_target_source
 from learning.features import get_feature_set
 from learning.gp import (
     DEFAULT_SUBSET,
@@ -102,6 +107,7 @@ _MODEL_ARRAYS = (
 _SUBSET_ARRAYS = ("subset_idx", "subset_linv", "subset_residual")
 _INT_ARRAYS = ("subset_idx",)
 _DATASET_ARRAYS = ("features", "targets", "raw", "training_wheel")
+_TRUE_RAW = "raw_true"  # a sensor data set's true-state rows (module docstring)
 
 
 class LearningFileError(ValueError):
@@ -162,6 +168,8 @@ def save_dataset(path: str | os.PathLike[str], dataset: ResidualDataset) -> Path
         "raw": np.ascontiguousarray(dataset.samples.data, dtype=np.float64),
         "training_wheel": np.ascontiguousarray(dataset.training_wheel, dtype=np.bool_),
     }
+    if dataset.true_samples is not None:
+        arrays[_TRUE_RAW] = np.ascontiguousarray(dataset.true_samples.data, dtype=np.float64)
     meta = {
         "schema_version": SCHEMA_VERSION,
         "kind": KIND_DATASET,
@@ -181,6 +189,8 @@ def save_dataset(path: str | os.PathLike[str], dataset: ResidualDataset) -> Path
         "model_hash": dataset.model_hash,
         "source": dataset.source,
         "n_samples": len(dataset),
+        "targets": dataset.target_source,
+        "true_raw": dataset.true_samples is not None,
     }
     return _atomic_savez(Path(path), arrays, meta)
 
@@ -301,6 +311,10 @@ def _read_npz(path: Path, kind: str, names: tuple[str, ...]) -> tuple[dict[str, 
         names = tuple(k for k in names if k != "chol")
     if kind == KIND_MODEL and meta.get("subset") is not None:
         names = (*names, *_SUBSET_ARRAYS)
+    if kind == KIND_DATASET and not isinstance(meta.get("true_raw", False), bool):
+        raise _fail(path, "metadata 'true_raw' must be true or false")
+    if kind == KIND_DATASET and meta.get("true_raw") is True:
+        names = (*names, _TRUE_RAW)
     missing = [k for k in names if k not in arrays]
     extra = sorted(set(arrays) - set(names))
     if missing or extra:
@@ -370,6 +384,14 @@ def load_dataset(path: str | os.PathLike[str]) -> ResidualDataset:
     _shape(p, arrays, "targets", (n, 3))
     _shape(p, arrays, "raw", (n, len(RAW_COLUMNS)))
     _shape(p, arrays, "training_wheel", (n,))
+    targets = _need(p, meta, "targets", str) if "targets" in meta else "true"  # before: true
+    try:
+        check_target_source(targets)
+    except ValueError as exc:
+        raise _fail(p, str(exc)) from None
+    true_raw = arrays.get(_TRUE_RAW)
+    if true_raw is not None:
+        _shape(p, arrays, _TRUE_RAW, (n, len(RAW_COLUMNS)))
     params_dict = _need(p, meta, "nominal_params", dict)
     info = _need(p, meta, "info", dict) if "info" in meta else {}  # v1 files have none
     seeds = _need(p, meta, "seeds", list)
@@ -388,6 +410,8 @@ def load_dataset(path: str | os.PathLike[str]) -> ResidualDataset:
             model_hash=str(_need(p, meta, "model_hash", str)),
             source=str(_need(p, meta, "source", str)),
             info=info,
+            target_source=targets,  # type: ignore[arg-type]
+            true_samples=None if true_raw is None else Samples(true_raw, arrays["training_wheel"]),
         )
     except (TypeError, ValueError) as exc:
         raise _fail(p, f"inconsistent contents ({exc})") from None

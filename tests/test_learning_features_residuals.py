@@ -224,3 +224,34 @@ def test_samples_from_records_with_duck_typed_records() -> None:
     assert s.training_wheel.tolist() == [False, False, True, False, False]
     with pytest.raises(ValueError, match="differ in length"):
         samples_from_records(states, cmds[:4], accs)
+
+
+@pytest.mark.parametrize("name", sorted(n for n, fs in FEATURE_SETS.items() if not fs.leaks_target))
+def test_training_rows_and_a_query_from_the_same_observed_state_have_the_same_features(
+    name: str,
+) -> None:
+    """The one feature function: a data set's row (``make_dataset``, from raw columns) and the
+    controller's query (``control.residual.ResidualQuery`` of the same observed state and steer
+    rate) give the same features bit for bit through ``FeatureSet.build_from_columns``."""
+    from control.residual import ResidualQuery
+    from control.types import TruckState
+
+    fs = FEATURE_SETS[name]
+    s = generate_excitation(6, 9)
+    ds = make_dataset(s, P_NOM, feature_set=fs)
+    for i in range(6):
+        obs = TruckState(*(float(s[c][i]) for c in TruckState.field_names()))
+        q = ResidualQuery.single(
+            x_dot=obs.x_dot, y_dot=obs.y_dot, roll=obs.roll, roll_rate=obs.roll_rate,
+            steer=obs.steer, speed=obs.speed, steer_rate=float(s["steer_rate"][i]),
+        )  # fmt: skip
+        np.testing.assert_array_equal(fs.build_from_columns(q), ds.features[i : i + 1])
+    # a batch of queries is the batch of rows
+    q = ResidualQuery(
+        **{c: s[c] for c in ("x_dot", "y_dot", "roll", "roll_rate", "steer", "speed", "steer_rate")}
+    )
+    np.testing.assert_array_equal(fs.build_from_columns(q), ds.features)
+    np.testing.assert_array_equal(fs.build_from_columns(s), fs.build_from_columns(s.columns()))
+    if "steer_rate" in fs.columns:
+        with pytest.raises(KeyError, match="needs columns"):
+            fs.build_from_columns(TruckState(*np.zeros(11)))  # a state has no steer rate
