@@ -32,7 +32,7 @@ The controller, which runs causally, never sees these targets: only the GP train
 Outputs (:func:`sensor_accelerations`, each (M,)):
 
     roll_rate  = SG(tilt_rate(R, omega_b)),  roll_dd = SG'(tilt_rate(R, omega_b))  [rad/s], [rad/s^2]
-    speed      = SGe(wheel_speed),  speed_rate = SGe'(wheel_speed)                 [m/s], [m/s^2]
+    speed      = SGe(wheel_speed),  speed_rate (below)                             [m/s], [m/s^2]
     yaw        = yaw(R),  yaw_rate = SG(yaw_rate(R, omega_b))                      [rad], [rad/s]
     [x_dd, y_dd] planar acceleration of C2 in the world                            [m/s^2]
 
@@ -45,11 +45,16 @@ with SG / SG' the IMU's smoothing / first-derivative filter and SGe / SGe' the e
     omega = R omega_b, alpha = R SG'(omega_b), r = R r_b, then [x_dd, y_dd] = SG(a_C2)[:2].
     (d/dt (R omega_b) = R omega_b' because R' omega_b = R (omega_b x omega_b) = 0.) This is
     the acceleration of C2 itself, slip and all; the lever-arm term needs the differentiated
-    gyro (|r_b| ~ 0.45 m: a roll acceleration of 3 rad/s^2 moves the IMU ~1 m/s^2 relative to C2).
+    gyro (|r_b| ~ 0.45 m: a roll acceleration of 3 rad/s^2 moves the IMU ~1 m/s^2 relative to
+    C2). The speed rate (the nominal model's u_v) is its part along the heading,
+    speed_rate = [x_dd, y_dd] . t: the true d v / dt = a_C2 . t + yaw_rate (v_C2 . n) differs
+    by the side-slip velocity times the yaw rate, which no sensor here gives and which is
+    small (it is the whole tangential part of the true-state residual, ~0.01 m/s^2 rms); the
+    differentiated encoder is 2-3x further off the true d v / dt (wheel slip and noise).
 ``"kinematic"`` -- C2 moving along the heading at the encoder speed,
-    a_C2 = v' t + v yaw_rate n,   t = (cos yaw, sin yaw), n = (-sin yaw, cos yaw).
-    It needs no accelerometer but misses the tyres' side slip (d/dt of the lateral velocity)
-    and counts the drive's longitudinal slip as speed.
+    a_C2 = v' t + v yaw_rate n,   t = (cos yaw, sin yaw), n = (-sin yaw, cos yaw),
+    speed_rate = v' = SGe'(wheel_speed). It needs no accelerometer but misses the tyres'
+    side slip (d/dt of the lateral velocity) and counts the drive's slip as speed.
 
 ``docs/learning.md`` has the measured agreement of both with the true-state targets.
 """
@@ -98,9 +103,9 @@ class SensorFilterConfig:
     """The filters of the sensor targets (module docstring) and the planar source.
 
     ``imu`` filters the gyro and accelerometer channels: 60 ms, cubic. ``encoder`` filters
-    the wheel speed: 100 ms, quadratic; the encoder's noise is larger against its
-    derivative than the gyro's (0.01 m/s against a speed rate of ~0.5 m/s^2 rms) and the
-    speed changes more slowly than the roll. Chosen on randomised twins against the
+    the wheel speed (the ``"kinematic"`` planar source): 100 ms, quadratic; the encoder's
+    noise is larger against its derivative than the gyro's (0.01 m/s against a speed rate of
+    ~0.5 m/s^2 rms). Chosen on randomised twins against the
     true-state targets, with and without the twin's sensor noise (``docs/learning.md``)."""
 
     imu: SavGol = field(default_factory=lambda: SavGol(0.06, 3))
@@ -256,6 +261,7 @@ def sensor_accelerations(log: SensorLog, cfg: SensorFilterConfig) -> SensorAccel
         alpha = np.einsum("nij,nj->ni", rot, savgol(log.gyro, dt, imu, deriv=1))
         a_c2 = point_acceleration(imu_acceleration(rot, log.accel, log.gravity), omega, alpha, r)
         planar = savgol(a_c2[:, :2], dt, imu)
+        speed_rate = np.cos(yaw) * planar[:, 0] + np.sin(yaw) * planar[:, 1]
     else:
         c, s = np.cos(yaw), np.sin(yaw)
         planar = np.column_stack(

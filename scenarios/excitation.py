@@ -35,6 +35,28 @@ Splitting the advance changes nothing else: the command is constant over the per
 A sample is flagged ``training_wheel`` when the outrigger touched at any physics step of
 its window. An episode ends at the first rollover, touch-down (four wheels again) or
 divergence; nothing from that control period on is used.
+
+Sensor targets (``targets="sensor"``, the twin only). The data a real truck gives: the run
+is stepped one physics step at a time and the twin's raw readings (``sensor_readings``:
+IMU, rear encoder) are logged at every step, as a truck logs its IMU; after the episode the
+log is filtered and differentiated offline (``learning.sensors``, zero-phase
+Savitzky-Golay). Samples are taken at control instants t_k, every ``stride``-th after the
+warm-up, from what the controller has there:
+
+    state             = the observation at t_k (``plant.observe()``, noise and delay as
+                        configured): the features and the nominal model's inputs
+    steer_rate        = (steer_obs(t_k) - steer_obs(t_(k-1))) / ctrl_dt, the controller's own
+                        "measured" steer rate (``learning.gp_steer_rate``)
+    x_dd, y_dd, roll_dd, speed_rate = the filtered sensor accelerations at t_k
+    cmd_speed, cmd_steer = the command sent at t_k (computed from that observation)
+
+Beside each row the true-state row of the same instant is kept (the central differences
+above, centred on t_k), so one run scores a model on both. A sample needs the filter's
+whole window (+- ``SensorFilterConfig.half_width``) inside the episode's good part, and is
+flagged when the outrigger touched anywhere in that window (its impulse is in every
+filtered value whose window holds it). Stepping one physics step at a time refreshes the
+drive's electronic differential every step instead of every 5: a sensor episode is its own
+run, not the true-target episode of the same seed.
 """
 
 from __future__ import annotations
@@ -50,7 +72,9 @@ from typing import Any, Literal
 import numpy as np
 
 from control.params import TruckParams
+from learning.dataset import TargetSource
 from learning.samples import RAW_COLUMNS, Samples
+from learning.sensors import SensorFilterConfig, SensorLog, sensor_accelerations
 from twin.interface import Command, Plant, PlantDivergedError, StartPose, TruckState
 
 PlantName = Literal["twin", "analytic"]
@@ -134,6 +158,8 @@ class ExcitationResult:
     model_hash: str
     nominal_params: TruckParams
     plant_params: TruckParams | None  # measured from the twin's model file (None: analytic)
+    targets: TargetSource = "true"
+    true_samples: Samples | None = None  # sensor targets: the same rows from the true state
 
 
 def model_file_hash(path: Path | None = None) -> str:
@@ -151,16 +177,18 @@ def nominal_params_for(plant: PlantName) -> TruckParams:
     return TruckParams.paper_nominal() if plant == "analytic" else TruckParams.paper_table1()
 
 
-def make_collect_plant(plant: PlantName, randomize: bool) -> Plant:
-    """A plant without obstacles: the twin (``TwinConfig(randomize=...)``) or the analytic
-    plant with its training wheel and the paper's unmodeled terms."""
+def make_collect_plant(plant: PlantName, randomize: bool, sensor_noise: float = 0.0) -> Plant:
+    """A plant without obstacles: the twin (``TwinConfig(randomize=..., sensor_noise=...)``)
+    or the analytic plant with its training wheel and the paper's unmodeled terms."""
     if plant == "analytic":
+        if sensor_noise:
+            raise ValueError("the analytic plant has no sensor noise")
         from twin.analytic import AnalyticPlant, AnalyticPlantConfig
 
         return AnalyticPlant(AnalyticPlantConfig())
     from twin.mujoco_twin import TruckTwin, TwinConfig
 
-    return TruckTwin(TwinConfig(randomize=randomize))
+    return TruckTwin(TwinConfig(randomize=randomize, sensor_noise=sensor_noise))
 
 
 class _Excitation:
@@ -246,17 +274,7 @@ def run_episode(
 ) -> tuple[list[list[float]], list[bool], EpisodeLog]:
     """One episode on ``plant`` (reset with ``seed``): rows of ``RAW_COLUMNS`` values, their
     training-wheel flags and the log. Stops after ``max_samples`` samples."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
-    speed0 = float(rng.uniform(*cfg.speed_range))
-    start = StartPose(
-        yaw=float(rng.uniform(-math.pi, math.pi)),
-        speed=speed0,
-        mode="two-wheel",
-        roll=math.radians(cfg.start_roll_deg) * float(rng.uniform(-1.0, 1.0)),
-    )
-    obs = plant.reset(start, seed=seed)
-    drawn = getattr(plant, "random_sample", None)
-    exc = _Excitation(cfg, rng, speed0)
+    obs, exc = _start_episode(plant, cfg, seed)
     dt_phys = physics_timestep(plant)
     half_steps = max(1, round(0.5 * cfg.window_s / dt_phys))
     h = half_steps * dt_phys
@@ -309,15 +327,152 @@ def run_episode(
                 on_sample()
             if len(rows) >= max_samples:
                 break
-    log = EpisodeLog(
+    return rows, flags, _episode_log(plant, seed, len(rows), t + cfg.ctrl_dt, end, flags)
+
+
+def _start_episode(
+    plant: Plant, cfg: ExcitationConfig, seed: int
+) -> tuple[TruckState, _Excitation]:
+    """Reset ``plant`` for episode ``seed``: a random speed, heading and roll on two wheels,
+    and the command generator drawing from the same stream (the draws' order is fixed)."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+    speed0 = float(rng.uniform(*cfg.speed_range))
+    start = StartPose(
+        yaw=float(rng.uniform(-math.pi, math.pi)),
+        speed=speed0,
+        mode="two-wheel",
+        roll=math.radians(cfg.start_roll_deg) * float(rng.uniform(-1.0, 1.0)),
+    )
+    obs = plant.reset(start, seed=seed)
+    return obs, _Excitation(cfg, rng, speed0)
+
+
+def _episode_log(
+    plant: Plant, seed: int, n: int, duration: float, end: str, flags: list[bool]
+) -> EpisodeLog:
+    drawn = getattr(plant, "random_sample", None)
+    return EpisodeLog(
         seed=int(seed),
-        samples=len(rows),
-        duration_s=round(t + cfg.ctrl_dt, 6),
+        samples=n,
+        duration_s=round(duration, 6),
         end=end,
         training_wheel_samples=int(sum(flags)),
         randomization={} if drawn is None else {k: float(v) for k, v in asdict(drawn).items()},
     )
-    return rows, flags, log
+
+
+def _sensor_log(plant: Plant, rows: list[np.ndarray]) -> SensorLog:
+    """The logged ``twin.sensors.SensorReadings.as_array`` rows as a ``SensorLog``."""
+    from twin.sensors import SENSOR_FIELDS
+
+    a = np.array(rows)
+    col = {name: i for i, name in enumerate(SENSOR_FIELDS)}
+    return SensorLog(
+        t=a[:, col["t"]],
+        quat=a[:, col["qw"] : col["qz"] + 1],
+        gyro=a[:, col["gyro_x"] : col["gyro_z"] + 1],
+        accel=a[:, col["accel_x"] : col["accel_z"] + 1],
+        wheel_speed=a[:, col["wheel_speed"]],
+        imu_to_c2=plant.imu_to_c2(),  # type: ignore[attr-defined]
+        gravity=plant.gravity(),  # type: ignore[attr-defined]
+    )
+
+
+def sensor_row(
+    obs: TruckState, obs_prev: TruckState, ctrl_dt: float, acc: Any, i: int, cmd: Command
+) -> list[float]:
+    """One ``RAW_COLUMNS`` row of sensor targets (module docstring): the observation ``obs``
+    at a control instant, the steer rate against the previous one, the filtered sensor
+    accelerations ``acc`` (``learning.sensors.SensorAccelerations``) at log sample ``i``."""
+    values = {
+        **{k: float(getattr(obs, k)) for k in TruckState.field_names()},
+        "steer_rate": (obs.steer - obs_prev.steer) / ctrl_dt,
+        "speed_rate": float(acc.speed_rate[i]),
+        "x_dd": float(acc.x_dd[i]),
+        "y_dd": float(acc.y_dd[i]),
+        "roll_dd": float(acc.roll_dd[i]),
+        "cmd_speed": cmd.speed,
+        "cmd_steer": cmd.steer,
+    }
+    return [values[c] for c in RAW_COLUMNS]
+
+
+def run_sensor_episode(
+    plant: Plant,
+    cfg: ExcitationConfig,
+    filt: SensorFilterConfig,
+    seed: int,
+    max_samples: int,
+    on_sample: Callable[[], None] | None = None,
+) -> tuple[list[list[float]], list[list[float]], list[bool], EpisodeLog]:
+    """One episode of sensor targets on the twin ``plant`` (module docstring): the sensor
+    rows, the true-state rows of the same instants, their training-wheel flags, the log.
+    Stops once ``max_samples`` samples have their whole filter window."""
+    obs, exc = _start_episode(plant, cfg, seed)
+    dt_phys = physics_timestep(plant)
+    steps = round(cfg.ctrl_dt / dt_phys)
+    if steps < 1 or abs(steps * dt_phys - cfg.ctrl_dt) > 1e-9:
+        raise ValueError("the control period must be a whole number of physics steps")
+    h = max(1, round(0.5 * cfg.window_s / dt_phys))  # the true rows' central difference
+    m = max(filt.half_width(dt_phys), h)  # a sample at log index i uses i - m .. i + m
+    k_first = max(1, math.ceil(cfg.warmup_s / cfg.ctrl_dt), math.ceil(m / steps))
+    readings = [plant.sensor_readings().as_array()]  # type: ignore[attr-defined]
+    states, touched = [plant.true_state()], [plant.flags().training_wheel]
+    observed, commands = [obs], []
+    end = "time"
+    n_periods = round(cfg.episode_s / cfg.ctrl_dt)
+
+    def complete() -> int:  # samples whose whole window is logged
+        k_last = (len(states) - 1 - m) // steps
+        return 0 if k_last < k_first else (k_last - k_first) // cfg.stride + 1
+
+    t = 0.0
+    for k in range(n_periods):
+        t = k * cfg.ctrl_dt
+        cmd = exc.command(t, obs)
+        plant.apply(cmd)
+        period: list[tuple[np.ndarray, TruckState, bool]] = []
+        try:
+            for _ in range(steps):
+                obs = plant.advance(dt_phys)
+                period.append((plant.sensor_readings().as_array(), plant.true_state(),  # type: ignore[attr-defined]
+                               plant.flags().training_wheel))  # fmt: skip
+        except PlantDivergedError as exc_div:
+            end = f"diverged: {exc_div}"
+            break
+        f = plant.flags()
+        if f.rolled_over or not f.two_wheel:
+            end = "rollover" if f.rolled_over else "touch-down"
+            break
+        commands.append(cmd)
+        observed.append(obs)
+        for r, st, tw in period:
+            readings.append(r)
+            states.append(st)
+            touched.append(tw)
+        if complete() >= max_samples:
+            break
+    n = min(complete(), max_samples)
+    rows: list[list[float]] = []
+    true_rows: list[list[float]] = []
+    flags: list[bool] = []
+    if n:
+        acc = sensor_accelerations(_sensor_log(plant, readings), filt)
+        for j in range(n):
+            k = k_first + j * cfg.stride
+            i = k * steps
+            row = sensor_row(observed[k], observed[k - 1], cfg.ctrl_dt, acc, i, commands[k])
+            true_row = sample_row(states[i - h], states[i], states[i + h], commands[k])
+            if not all(math.isfinite(v) for v in (*row, *true_row)):
+                end = "diverged: non-finite sample"
+                break
+            rows.append(row)
+            true_rows.append(true_row)
+            flags.append(bool(any(touched[i - m : i + m + 1])))
+            if on_sample is not None:
+                on_sample()
+    log = _episode_log(plant, seed, len(rows), t + cfg.ctrl_dt, end, flags)
+    return rows, true_rows, flags, log
 
 
 class Progress:
@@ -362,20 +517,30 @@ def collect_excitation(
     config: ExcitationConfig | None = None,
     progress: bool = True,
     max_episodes: int | None = None,
+    targets: TargetSource = "true",
+    sensor_filter: SensorFilterConfig | None = None,
+    sensor_noise: float = 0.0,
 ) -> ExcitationResult:
     """Run episodes until ``n_samples`` samples (see the module docstring).
 
     Episode seeds are ``SeedSequence(seed).spawn(...)`` children, so a seed reproduces the
     data exactly. Raises ``RuntimeError`` if ``max_episodes`` (default: 20 + n / 10) pass
     without enough samples (every episode rolling over at once means a broken setup).
+    ``targets="sensor"`` (the twin only) takes sensor targets through ``sensor_filter``
+    and keeps the true rows beside them (``ExcitationResult.true_samples``);
+    ``sensor_noise`` scales the twin's sensor noise (``TwinConfig.sensor_noise``).
     """
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    if targets == "sensor" and plant_name != "twin":
+        raise ValueError("sensor targets need the twin (the analytic plant has no sensors)")
     cfg = config or ExcitationConfig()
-    plant = make_collect_plant(plant_name, randomize)
+    filt = sensor_filter or SensorFilterConfig()
+    plant = make_collect_plant(plant_name, randomize, sensor_noise)
     limit = max_episodes if max_episodes is not None else 20 + n_samples // 10
     root = np.random.SeedSequence(seed)
     rows: list[list[float]] = []
+    true_rows: list[list[float]] = []
     flags: list[bool] = []
     logs: list[EpisodeLog] = []
     bar = Progress(n_samples, f"collect {plant_name}", enabled=progress)
@@ -388,13 +553,25 @@ def collect_excitation(
                 )
             ep_seed = int(root.spawn(1)[0].generate_state(1)[0])
             bar.note = f"episode {len(logs) + 1}"
-            r, f, log = run_episode(plant, cfg, ep_seed, n_samples - len(rows), bar.update)
+            if targets == "sensor":
+                r, rt, f, log = run_sensor_episode(
+                    plant, cfg, filt, ep_seed, n_samples - len(rows), bar.update
+                )
+                true_rows += rt
+            else:
+                r, f, log = run_episode(plant, cfg, ep_seed, n_samples - len(rows), bar.update)
             rows += r
             flags += f
             logs.append(log)
     finally:
         bar.close()
-    samples = Samples(np.array(rows, dtype=np.float64), np.array(flags, dtype=bool))
+    tw = np.array(flags, dtype=bool)
+    samples = Samples(np.array(rows, dtype=np.float64).reshape(-1, len(RAW_COLUMNS)), tw)
+    true_samples = None
+    if targets == "sensor":
+        true_samples = Samples(
+            np.array(true_rows, dtype=np.float64).reshape(-1, len(RAW_COLUMNS)), tw
+        )
     if plant_name == "analytic":
         model_hash, measured = "analytic-paper", None
     else:
@@ -406,6 +583,8 @@ def collect_excitation(
         model_hash=model_hash,
         nominal_params=nominal_params_for(plant_name),
         plant_params=measured,
+        targets=targets,
+        true_samples=true_samples,
     )
 
 

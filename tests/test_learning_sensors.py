@@ -84,7 +84,11 @@ def test_known_motion_gives_its_accelerations(planar: str) -> None:
         np.testing.assert_allclose(
             getattr(acc, name)[inner], m[name][inner], atol=tol, err_msg=name
         )
-    np.testing.assert_allclose(acc.speed_rate[inner], 0.0, atol=1e-9)
+    # constant speed: d v / dt = 0 (from the encoder exactly, from the accelerometer's part
+    # along the heading to the filter's error on the lever-arm term)
+    np.testing.assert_allclose(
+        acc.speed_rate[inner], 0.0, atol=1e-9 if planar == "kinematic" else 5e-5
+    )
     np.testing.assert_allclose(acc.yaw_rate[inner], 0.75, atol=1e-6)
 
 

@@ -8,7 +8,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from learning.sensors import euler_rates, euler_zyx, imu_acceleration, quat_to_matrix
+from learning.sensors import (
+    euler_rates,
+    euler_zyx,
+    imu_acceleration,
+    point_acceleration,
+    quat_to_matrix,
+)
 from twin import sensors as ts
 from twin.interface import Command, StartPose
 from twin.mujoco_twin import TruckTwin, TwinConfig
@@ -137,3 +143,44 @@ def test_lever_arm_runs_from_the_imu_to_c2() -> None:
     imu, c2 = twin.model.site("imu").id, twin.model.site("c2").id
     world = d.site_xmat[imu].reshape(3, 3) @ twin.imu_to_c2()
     np.testing.assert_allclose(d.site_xpos[imu] + world, d.site_xpos[c2], atol=1e-12)
+
+
+def test_imu_moved_to_c2_by_the_lever_arm_is_c2s_acceleration() -> None:
+    """a_C2 = a_imu + alpha x r + omega x (omega x r) (learning.sensors.point_acceleration)
+    with omega from the gyro, alpha its forward difference and r the twin's lever arm must be
+    dv/dt of C2: O(dt) apart as above, the gap halving with dt."""
+    err = {}
+    for dt in (0.002, 0.001):
+        twin = _twin(dt)
+        c2 = twin.model.site("c2").id
+        rows, vel_c2 = [], []
+        for i in range(round(1.0 / dt)):
+            twin.apply(_kick(i * dt))
+            twin.advance(dt)
+            rows.append(twin.sensor_readings().as_array())
+            v = np.zeros(6)
+            mujoco.mj_objectVelocity(twin.model, twin.data, mujoco.mjtObj.mjOBJ_SITE, c2, v, 0)
+            vel_c2.append(v[3:].copy())
+        a_rows, vel = np.array(rows), np.array(vel_c2)
+        rot = quat_to_matrix(a_rows[:, 1:5])
+        omega = np.einsum("nij,nj->ni", rot, a_rows[:, 5:8])
+        alpha = (omega[1:] - omega[:-1]) / dt
+        r = np.einsum("nij,j->ni", rot, twin.imu_to_c2())
+        a_imu = imu_acceleration(rot, a_rows[:, 8:11], twin.gravity())
+        a_c2 = point_acceleration(a_imu[:-1], omega[:-1], alpha, r[:-1])
+        fd = (vel[1:] - vel[:-1]) / dt
+        err[dt] = float(np.sqrt(np.mean((fd - a_c2) ** 2)))
+        assert err[dt] < 0.03 * float(np.sqrt(np.mean(a_c2**2)))
+    assert err[0.001] < 0.6 * err[0.002]
+
+
+def test_attitude_noise_turns_the_quaternion_about_its_own_axes() -> None:
+    from scipy.spatial.transform import Rotation
+
+    q = np.array([0.9, 0.1, 0.3, -0.2])
+    q /= np.linalg.norm(q)
+    dtheta = np.array([0.01, -0.02, 0.03])
+    got = quat_to_matrix(ts.perturb_quat(q, dtheta)[None])[0]
+    want = quat_to_matrix(q[None])[0] @ Rotation.from_rotvec(dtheta).as_matrix()
+    np.testing.assert_allclose(got, want, atol=1e-12)
+    np.testing.assert_array_equal(ts.perturb_quat(q, np.zeros(3)), q)

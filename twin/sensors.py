@@ -32,8 +32,10 @@ draw).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 # per-sample standard deviations at sensor_noise = 1 (module docstring)
@@ -76,17 +78,14 @@ class SensorReadings:
 def perturb_quat(quat: np.ndarray, dtheta: np.ndarray) -> np.ndarray:
     """q * exp(dtheta / 2): ``quat`` (w, x, y, z) turned by the rotation vector ``dtheta``
     [rad] (3,) about its own (body) axes; unit norm."""
-    a = float(np.linalg.norm(dtheta))
-    half = 0.5 * np.asarray(dtheta, dtype=np.float64)
-    dq = (
-        np.concatenate([[1.0], half])
-        if a < 1e-12
-        else np.concatenate([[np.cos(0.5 * a)], np.sin(0.5 * a) * half / (0.5 * a)])
-    )
-    w1, v1 = float(quat[0]), np.asarray(quat[1:], dtype=np.float64)
-    w2, v2 = float(dq[0]), dq[1:]
-    out = np.concatenate([[w1 * w2 - v1 @ v2], w1 * v2 + w2 * v1 + np.cross(v1, v2)])
-    return out / np.linalg.norm(out)
+    x, y, z = (float(v) for v in dtheta)
+    a = math.sqrt(x * x + y * y + z * z)
+    k = 0.5 if a < 1e-12 else math.sin(0.5 * a) / a
+    dq = np.array([math.cos(0.5 * a), k * x, k * y, k * z])
+    out = np.empty(4)
+    mujoco.mju_mulQuat(out, np.asarray(quat, dtype=np.float64), dq)
+    mujoco.mju_normalize4(out)
+    return out
 
 
 def noisy_readings(clean: SensorReadings, scale: float, rng: np.random.Generator) -> SensorReadings:
