@@ -7,14 +7,26 @@
     skistunt collect --plant twin|analytic --samples N --seed S [--randomize]
                      [--features causal|causal_no_rate|causal_body|paper]
                      [--nominal simplified|extended] [--stride K] [--episode-s T]
+                     [--targets true|sensor] [--sensor-noise S] [--planar accelerometer|kinematic]
                      [--quiet] --out FILE.npz
     skistunt collect --policy SCENARIO[,SCENARIO...] [--runs N] [--gp MODEL.npz]
                      [--speeds V[,V...]] [--set KEY=VALUE ...] [--samples N] [--seed S]
                      [--stride K] [--quiet] --out FILE.npz      (on-policy: scenarios.onpolicy)
     skistunt train DATA.npz [DATA.npz ...] --out MODEL.npz [--features ...] [--nominal ...]
-                   [--max-samples N] [--holdout DATA2.npz] [--seed S] [--store-factors]
-                   [--keep-training-wheel] [--hyperparameters-from MODEL.npz] [--quiet]
-    skistunt evaluate MODEL.npz DATA.npz [--json] [--include-training-wheel]
+                   [--targets true|sensor] [--max-samples N] [--holdout DATA2.npz] [--seed S]
+                   [--store-factors] [--keep-training-wheel] [--hyperparameters-from MODEL.npz]
+                   [--quiet]
+    skistunt evaluate MODEL.npz DATA.npz [--targets true|sensor] [--json]
+                      [--include-training-wheel]
+
+Targets. ``collect --targets true`` (the default) takes features and targets from the
+plant's true state; ``--targets sensor`` (the twin) from what a real truck has: features
+from the observation the controller queries with, accelerations from the raw sensors
+filtered offline (``learning.sensors``), with the true-state rows of the same instants kept
+beside them. The file records which (``learning.io``: ``targets``); ``train`` and
+``evaluate`` use the file's own unless ``--targets`` picks the other (``true`` of a sensor
+file: its true-state rows; ``sensor`` of a true file is an error). ``--sensor-noise S``
+scales the twin's sensor noise (default 0, the twin's and the scenarios' default).
 
 ``train`` writes MODEL.npz and MODEL.report.json (hyperparameters in physical units, held-out
 rmse / coverage / NLL per output, fit time). The model records its feature set, nominal
@@ -120,10 +132,11 @@ def report_path(model_path: Path) -> Path:
 # --------------------------------------------------------------------------- collect
 def _collect(argv: list[str]) -> int:
     """Excitation data on a plant -> residual data set (.npz)."""
-    from learning.dataset import make_dataset
+    from learning.dataset import TARGET_SOURCES, make_dataset
     from learning.features import FEATURE_SETS
     from learning.io import save_dataset
     from learning.residuals import NOMINAL_VARIANTS
+    from learning.sensors import PLANAR_SOURCES, SensorFilterConfig
     from scenarios.excitation import ExcitationConfig, collect_excitation, excitation_info
 
     ap = _Parser(prog=f"{PROG} collect", description="collect excitation data on a plant")
@@ -149,11 +162,26 @@ def _collect(argv: list[str]) -> int:
     ap.add_argument("--speeds", default=None, metavar="V[,V...]",
                     help="with --policy: run every scenario at each of these speeds [m/s] "
                     "(a line reference is scaled with it)")  # fmt: skip
+    ap.add_argument("--targets", choices=TARGET_SOURCES, default="true",
+                    help="features and targets from the true state, or from the observation "
+                    "and the raw sensors a real truck has (the twin; the true rows kept beside)")  # fmt: skip
+    ap.add_argument("--sensor-noise", type=_nonnegative_float, default=None, metavar="S",
+                    help="multiplier of the twin's sensor noise (default 0)")  # fmt: skip
+    ap.add_argument("--planar", choices=PLANAR_SOURCES, default=None,
+                    help="with --targets sensor: x_dd, y_dd from the accelerometer (default) or "
+                    "the encoder and gyro")  # fmt: skip
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--out", required=True, metavar="FILE.npz")
     args = ap.parse_args(argv)
     out = _out_path(args.out)
+    if args.planar is not None and args.targets != "sensor":
+        raise UsageError("--planar needs --targets sensor")
     if args.policy is not None:
+        if args.targets != "true" or args.sensor_noise is not None:
+            raise UsageError(
+                "--targets sensor / --sensor-noise are for excitation runs (on-policy samples "
+                "take the true state; a scenario's [twin] section sets its noise)"
+            )
         return _collect_on_policy(args, argv, out)
     if args.gp is not None:
         raise UsageError("--gp needs --policy (excitation runs use no controller)")
@@ -163,6 +191,12 @@ def _collect(argv: list[str]) -> int:
         raise UsageError(f"--samples {args.samples}: at most 1000000")
     if args.randomize and args.plant == "analytic":
         raise UsageError("--randomize needs --plant twin (the analytic plant has no randomisation)")
+    if args.plant == "analytic" and (args.targets == "sensor" or args.sensor_noise is not None):
+        raise UsageError(
+            "--targets sensor / --sensor-noise need --plant twin (the analytic plant has no sensors)"
+        )
+    noise = args.sensor_noise or 0.0
+    filt = SensorFilterConfig(**({} if args.planar is None else {"planar": args.planar}))
     changes: dict[str, Any] = {}
     if args.stride is not None:
         changes["stride"] = args.stride
@@ -176,7 +210,7 @@ def _collect(argv: list[str]) -> int:
     try:
         res = collect_excitation(
             args.plant, args.samples, args.seed, randomize=args.randomize, config=cfg,
-            progress=not args.quiet,
+            progress=not args.quiet, targets=args.targets, sensor_filter=filt, sensor_noise=noise,
         )  # fmt: skip
     except RuntimeError as exc:  # every episode failing: the setup, not the input
         print(f"{PROG}: collect failed: {exc}", file=sys.stderr)
@@ -184,7 +218,9 @@ def _collect(argv: list[str]) -> int:
     wall = time.perf_counter() - t0
     info = excitation_info(
         res, cfg, plant=args.plant, randomize=args.randomize, seed=args.seed,
-        command=_command_line("collect", argv), wall_s=round(wall, 3),
+        command=_command_line("collect", argv), wall_s=round(wall, 3), targets=args.targets,
+        sensor_noise=noise,
+        **({"sensor_filter": asdict(filt)} if args.targets == "sensor" else {}),
     )  # fmt: skip
     ds = make_dataset(
         res.samples,
@@ -194,8 +230,11 @@ def _collect(argv: list[str]) -> int:
         seeds=(args.seed, *res.episode_seeds),
         model_hash=res.model_hash,
         source=f"scenarios.excitation on the {args.plant} plant"
-        + (" (randomised per episode)" if args.randomize else ""),
+        + (" (randomised per episode)" if args.randomize else "")
+        + (", sensor targets" if args.targets == "sensor" else ""),
         info=info,
+        target_source=args.targets,
+        true_samples=res.true_samples,
     )
     save_dataset(out, ds)
     tw = int(ds.training_wheel.sum())
@@ -203,7 +242,33 @@ def _collect(argv: list[str]) -> int:
           f"({out.stat().st_size / 1024:.0f} KiB)")  # fmt: skip
     print(f"episode ends: {info['episode_ends']}; training-wheel samples: {tw}")
     _print_residual_sizes(ds)
+    if ds.true_samples is not None:
+        _print_sensor_agreement(ds)
     return EXIT_OK
+
+
+def _print_sensor_agreement(ds: Any) -> None:
+    """Per output, the rms gap between the sensor residual and the true-state one of the
+    same rows (training-wheel samples left out), against the true one's rms."""
+    usable = ds.without_training_wheel()
+    if not len(usable):
+        return
+    true = usable.with_targets("true").targets
+    gap = np.sqrt(np.mean((usable.targets - true) ** 2, axis=0))
+    size = np.sqrt(np.mean(true**2, axis=0))
+    print("sensor vs true-state residual of the same rows (rms gap / rms true):")
+    for name, g, t in zip(ds.target_names, gap, size, strict=True):
+        print(f"  {name:8s} {g:8.4f} / {t:8.4f}")
+
+
+def _nonnegative_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0, got {text}")
+    return v
 
 
 def _print_residual_sizes(ds: Any) -> None:
@@ -285,8 +350,16 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
 
 
 # --------------------------------------------------------------------------- train
-def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any = None) -> Any:
-    """Re-featurise / re-target a data set from its raw columns if asked."""
+def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any = None,
+             targets: str | None = None, path: Path | None = None) -> Any:  # fmt: skip
+    """Re-featurise / re-target a data set from its raw columns if asked; ``targets`` picks
+    the target source first (a sensor set's true rows; ``UsageError`` naming ``path`` if the
+    set has no such rows)."""
+    if targets is not None:
+        try:
+            ds = ds.with_targets(targets)
+        except ValueError as exc:
+            raise UsageError(f"{path or 'data'}: --targets {targets}: {exc}") from None
     if variant is not None and (variant != ds.nominal_variant or params is not None):
         ds = ds.with_nominal(variant, params)
     if feature_set is not None and feature_set != ds.feature_set.name:
@@ -294,15 +367,19 @@ def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any 
     return ds
 
 
-def _pooled(paths: list[Path], feature_set: str | None, variant: str | None) -> Any:
+def _pooled(
+    paths: list[Path], feature_set: str | None, variant: str | None, targets: str | None = None
+) -> Any:
     """One data set from several files: each re-targeted to the first file's nominal model
-    (or ``variant``) and re-featurised to its feature set (or ``feature_set``), the samples
-    stacked; ``info["commands"]`` keeps every file's collect command (the reproduce line)."""
+    (or ``variant``) and re-featurised to its feature set (or ``feature_set``), with the
+    target source ``targets`` (or the first file's, which every file must then have), the
+    samples stacked; ``info["commands"]`` keeps every file's collect command (the reproduce
+    line)."""
     from learning.dataset import make_dataset
     from learning.io import load_dataset
     from learning.samples import Samples
 
-    first = _prepare(load_dataset(paths[0]), feature_set, variant)
+    first = _prepare(load_dataset(paths[0]), feature_set, variant, targets=targets, path=paths[0])
     if len(paths) == 1:
         return first
     parts = [first]
@@ -313,9 +390,13 @@ def _pooled(paths: list[Path], feature_set: str | None, variant: str | None) -> 
                 f"{p}: plant model {ds.model_hash[:19]} differs from {paths[0]}'s "
                 f"{first.model_hash[:19]} (pool data of one plant)"
             )
-        parts.append(
-            _prepare(ds, first.feature_set.name, first.nominal_variant, first.nominal_params)
-        )
+        if targets is None and ds.target_source != first.target_source:
+            raise UsageError(
+                f"{p}: {ds.target_source} targets, {paths[0]} {first.target_source} ones "
+                "(pass --targets to pool one kind)"
+            )
+        fs, nv, params = first.feature_set.name, first.nominal_variant, first.nominal_params
+        parts.append(_prepare(ds, fs, nv, params, targets=first.target_source, path=p))
     info = {
         "pooled_from": [p.name for p in paths],
         "commands": [d.info.get("command", "") for d in parts],
@@ -332,6 +413,7 @@ def _pooled(paths: list[Path], feature_set: str | None, variant: str | None) -> 
         model_hash=first.model_hash,
         source=" + ".join(d.source for d in parts),
         info=info,
+        target_source=first.target_source,
     )
     return pooled
 
@@ -348,6 +430,7 @@ def _usable(ds: Any, keep_tw: bool, path: Path, minimum: int) -> Any:
 
 def _train(argv: list[str]) -> int:
     """Fit one GP per output on a data set; write MODEL.npz and MODEL.report.json."""
+    from learning.dataset import TARGET_SOURCES
     from learning.features import FEATURE_SETS
     from learning.gp import GPConfig, fit_dataset
     from learning.io import file_digest, load_dataset, save_model
@@ -362,6 +445,8 @@ def _train(argv: list[str]) -> int:
                     help="default: the data file's")  # fmt: skip
     ap.add_argument("--nominal", choices=NOMINAL_VARIANTS, default=None,
                     help="default: the data file's")  # fmt: skip
+    ap.add_argument("--targets", choices=TARGET_SOURCES, default=None,
+                    help="default: the data file's (true of a sensor file: its true-state rows)")  # fmt: skip
     ap.add_argument("--max-samples", type=_positive_int, default=1000, metavar="N")
     ap.add_argument("--holdout", default=None, metavar="DATA2.npz",
                     help="held-out data (default: a random 20 %% of DATA)")  # fmt: skip
@@ -381,7 +466,7 @@ def _train(argv: list[str]) -> int:
         source_model = load_model(Path(args.hyperparameters_from))
         fixed = source_model.hyperparameters()
     data_paths = [Path(d) for d in args.data]
-    ds = _pooled(data_paths, args.features, args.nominal)
+    ds = _pooled(data_paths, args.features, args.nominal, args.targets)
     data_path = data_paths[0]
     ds = _usable(ds, args.keep_training_wheel, data_path, 3)
     val = None
@@ -389,12 +474,14 @@ def _train(argv: list[str]) -> int:
         hp = Path(args.holdout)
         hold = load_dataset(hp)
         # the held-out residual is taken against the training data's nominal model
-        hold = _prepare(hold, ds.feature_set.name, ds.nominal_variant, ds.nominal_params)
+        hold = _prepare(hold, ds.feature_set.name, ds.nominal_variant, ds.nominal_params,
+                        targets=ds.target_source, path=hp)  # fmt: skip
         val = _usable(hold, args.keep_training_wheel, hp, 1)
     if not args.quiet:
         n_fit = min(args.max_samples, len(ds) if val is not None else round(0.8 * len(ds)))
         print(f"fitting 3 GPs on {n_fit} points ({ds.feature_set.name} features, "
-              f"{ds.nominal_variant} nominal) ...", file=sys.stderr, flush=True)  # fmt: skip
+              f"{ds.nominal_variant} nominal, {ds.target_source} targets) ...",
+              file=sys.stderr, flush=True)  # fmt: skip
     cfg = GPConfig(max_points=args.max_samples, seed=args.seed)
     if fixed is not None and tuple(fixed.feature_names) != ds.feature_set.columns:
         raise UsageError(
@@ -413,6 +500,7 @@ def _train(argv: list[str]) -> int:
         "data_command": " && ".join(c for c in commands if c),
         "holdout_file": None if args.holdout is None else Path(args.holdout).name,
         "plant": ds.info.get("plant", ""),
+        "targets": ds.target_source,
     }
     steps: list[str] = []
     if fixed is not None:  # the kernel's own model first: it has to exist before this fit
@@ -432,6 +520,7 @@ def _train(argv: list[str]) -> int:
         "feature_names": list(model.feature_names),
         "nominal_variant": model.nominal_variant,
         "nominal_params": model.metadata.nominal_params,
+        "targets": ds.target_source,
         "n_train": fit.report.n_train,
         "n_holdout": fit.report.n_holdout,
         "holdout": "file " + Path(args.holdout).name if args.holdout else "random 20 % split",
@@ -452,14 +541,15 @@ def _train(argv: list[str]) -> int:
 
 # --------------------------------------------------------------------------- evaluate
 def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path | None = None,
-                      predictor: Any = None):  # fmt: skip
-    """Metrics of ``model`` on ``ds`` re-targeted to the model's own nominal model and
-    feature set: (``learning.gp.HeldOutMetrics``, the data set used)."""
+                      predictor: Any = None, targets: str | None = None):  # fmt: skip
+    """Metrics of ``model`` on ``ds`` (with the target source ``targets``, default its own)
+    re-targeted to the model's own nominal model and feature set:
+    (``learning.gp.HeldOutMetrics``, the data set used)."""
     from control.params import TruckParams
     from learning.gp import evaluate
 
     params = TruckParams(**model.metadata.nominal_params) if model.metadata.nominal_params else None
-    ds = _prepare(ds, model.feature_set, model.nominal_variant, params)
+    ds = _prepare(ds, model.feature_set, model.nominal_variant, params, targets=targets, path=path)
     ds = _usable(ds, keep_tw, path or Path("data"), 1)
     return evaluate(model, ds.features, ds.targets, predictor), ds
 
@@ -467,12 +557,16 @@ def evaluate_model_on(model: Any, ds: Any, *, keep_tw: bool = False, path: Path 
 def _evaluate(argv: list[str]) -> int:
     """Score a model on a data set: rmse of the nominal model and of nominal + GP, 2-sigma
     coverage and NLL per output."""
+    from learning.dataset import TARGET_SOURCES
     from learning.io import load_dataset, load_model
     from learning.residuals import TARGET_NAMES, TARGET_UNITS
 
     ap = _Parser(prog=f"{PROG} evaluate", description="evaluate a GP model on data")
     ap.add_argument("model", metavar="MODEL.npz")
     ap.add_argument("data", metavar="DATA.npz")
+    ap.add_argument("--targets", choices=TARGET_SOURCES, default=None,
+                    help="score against the data's true-state or sensor targets (default: the "
+                    "file's own; true of a sensor file: its true-state rows)")  # fmt: skip
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     ap.add_argument("--include-training-wheel", action="store_true")
     ap.add_argument("--predictor", choices=("exact", "subset", "lowrank", "sparse"), default="exact",
@@ -490,12 +584,13 @@ def _evaluate(argv: list[str]) -> int:
         print(f"note: {args.data} comes from another plant model than the GP's training data",
               file=sys.stderr)  # fmt: skip
     m, ds = evaluate_model_on(model, raw, keep_tw=args.include_training_wheel, path=Path(args.data),
-                              predictor=predictor)  # fmt: skip
+                              predictor=predictor, targets=args.targets)  # fmt: skip
     print(f"model {args.model}: {model.feature_set} features, {model.nominal_variant} nominal, "
           f"N_train = {model.n_train}; posterior: {args.predictor}"
           f"{f' (M = {predictor.n_inducing})' if args.predictor == 'sparse' else ''}")  # fmt: skip
+    trained_on = model.metadata.extra.get("targets", "true")
     print(f"data  {args.data}: {len(ds)} samples used ({len(raw) - len(ds)} training-wheel "
-          f"samples left out)")  # fmt: skip
+          f"samples left out); {ds.target_source} targets (the GP's: {trained_on})")  # fmt: skip
     print(f"{'output':8s} {'unit':8s} {'rmse nominal':>13s} {'rmse GP':>10s} {'cut':>6s} "
           f"{'cover 2s':>9s} {'NLL':>8s}")  # fmt: skip
     result: dict[str, dict[str, float]] = {}
