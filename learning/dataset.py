@@ -9,7 +9,9 @@ Target source (``TargetSource``). ``"true"``: the raw columns come from the plan
 state (``scenarios.excitation``'s central differences). ``"sensor"``: the state columns are
 the plant's observation (what the controller queries with) and the accelerations come from
 its raw sensors (``learning.sensors``), as a real truck gives them; such a set may carry
-``true_samples``, the same rows from the true state, so one run can be scored on both.
+``true_samples``, the same rows from the true state, so one run can be scored on both
+(``ResidualDataset.with_targets``: the observation's features against the true
+accelerations).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import numpy as np
 from control.params import TruckParams
 from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
 from learning.residuals import TARGET_NAMES, NominalVariant, check_variant, residual_targets
-from learning.samples import Samples
+from learning.samples import RAW_COLUMNS, Samples
 
 TargetSource = Literal["true", "sensor"]
 TARGET_SOURCES: tuple[str, ...] = get_args(TargetSource)
@@ -34,6 +36,22 @@ def check_target_source(source: str) -> TargetSource:
     if source not in TARGET_SOURCES:
         raise ValueError(f"unknown target source {source!r}; known: {', '.join(TARGET_SOURCES)}")
     return source  # type: ignore[return-value]
+
+
+# the columns a target source measures: the accelerations and the nominal model's u_v
+MEASURED_COLUMNS: tuple[str, ...] = ("speed_rate", "x_dd", "y_dd", "roll_dd")
+
+
+def true_accelerations_at(observed: Samples, true: Samples) -> Samples:
+    """``observed``'s rows with ``MEASURED_COLUMNS`` taken from ``true`` (the same rows): the
+    observed state and steer rate (features, nominal inputs), the true accelerations."""
+    if len(observed) != len(true):
+        raise ValueError(f"{len(observed)} observed rows against {len(true)} true ones")
+    data = observed.data.copy()
+    for c in MEASURED_COLUMNS:
+        j = RAW_COLUMNS.index(c)
+        data[:, j] = true.data[:, j]
+    return Samples(data, observed.training_wheel)
 
 
 def array_digest(*arrays: np.ndarray) -> str:
@@ -54,8 +72,9 @@ class ResidualDataset:
     ``seeds`` the seeds of whatever generated the data; ``model_hash`` identifies the plant
     model (e.g. sha256 of the MJCF, or ``"analytic-paper"``); ``source`` is free text;
     ``info`` free JSON-serialisable provenance (excitation settings, episodes, ...).
-    ``target_source`` says where ``samples`` come from (module docstring); a ``"sensor"``
-    set may hold ``true_samples``: the same N rows (same flags) from the true state.
+    ``target_source`` says where ``samples``' accelerations come from (module docstring); a
+    ``"sensor"`` set may hold ``true_samples``: the same N rows (same flags) from the true
+    state, every column true (the rows a true-target collect takes).
     """
 
     feature_set: FeatureSet
@@ -160,15 +179,18 @@ class ResidualDataset:
         )
 
     def with_targets(self, source: TargetSource) -> ResidualDataset:
-        """The data set with ``source``'s features and targets: itself if it is that source
-        already; a sensor set's ``true_samples`` (features and targets of the true state,
-        same rows, same nominal model) for ``"true"``. ``ValueError`` when the set lacks it."""
+        """The data set scored against ``source``'s accelerations: itself if it is that
+        source already; for ``"true"`` of a sensor set with ``true_samples``, the same rows
+        with the true state's accelerations and d v / dt (``true_accelerations_at``): the
+        features and the nominal model's state stay the observation, as the controller has
+        them, so nominal + GP is scored against what the truck did. ``ValueError`` when the
+        set lacks them."""
         check_target_source(source)
         if source == self.target_source:
             return self
         if source == "true" and self.true_samples is not None:
             return make_dataset(
-                self.true_samples,
+                true_accelerations_at(self.samples, self.true_samples),
                 self.nominal_params,
                 feature_set=self.feature_set,
                 nominal_variant=self.nominal_variant,

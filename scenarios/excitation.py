@@ -397,37 +397,54 @@ def sensor_row(
     return [values[c] for c in RAW_COLUMNS]
 
 
-def run_sensor_episode(
-    plant: Plant,
-    cfg: ExcitationConfig,
-    filt: SensorFilterConfig,
-    seed: int,
-    max_samples: int,
-    on_sample: Callable[[], None] | None = None,
-) -> tuple[list[list[float]], list[list[float]], list[bool], EpisodeLog]:
-    """One episode of sensor targets on the twin ``plant`` (module docstring): the sensor
-    rows, the true-state rows of the same instants, their training-wheel flags, the log.
-    Stops once ``max_samples`` samples have their whole filter window."""
+@dataclass(frozen=True, eq=False)
+class SensorEpisode:
+    """What one sensor episode logged. Per physics step i (0 = the reset, ``steps`` per
+    control period): ``log`` the raw readings, ``states`` the true states, ``touched``
+    whether the outrigger touched. Per control instant k: ``observed[k]`` the observation at
+    t_k = k ctrl_dt and ``commands[k]`` the command sent then. Only whole periods before the
+    episode's end are kept; ``end`` and ``duration_s`` as in ``EpisodeLog``."""
+
+    log: SensorLog
+    states: list[TruckState]
+    touched: np.ndarray
+    observed: list[TruckState]
+    commands: list[Command]
+    steps: int
+    end: str
+    duration_s: float
+
+    def first_instant(self, cfg: ExcitationConfig, margin: int) -> int:
+        """The first control instant sampled: after the warm-up, with ``margin`` log samples
+        before it and an observation before it (the steer rate)."""
+        return max(1, math.ceil(cfg.warmup_s / cfg.ctrl_dt), math.ceil(margin / self.steps))
+
+
+def _complete_samples(n_states: int, steps: int, k_first: int, stride: int, margin: int) -> int:
+    """How many sample instants k_first, k_first + stride, ... have ``margin`` logged steps
+    after them when ``n_states`` steps are logged."""
+    k_last = (n_states - 1 - margin) // steps
+    return 0 if k_last < k_first else (k_last - k_first) // stride + 1
+
+
+def log_sensor_episode(
+    plant: Plant, cfg: ExcitationConfig, seed: int, margin: int, max_samples: int
+) -> SensorEpisode:
+    """Run one excitation episode (the twin ``plant``, reset with ``seed``) one physics step
+    at a time, logging its raw sensors, true states and outrigger contacts (module
+    docstring). Stops once ``max_samples`` sample instants have ``margin`` steps after them."""
     obs, exc = _start_episode(plant, cfg, seed)
     dt_phys = physics_timestep(plant)
     steps = round(cfg.ctrl_dt / dt_phys)
     if steps < 1 or abs(steps * dt_phys - cfg.ctrl_dt) > 1e-9:
         raise ValueError("the control period must be a whole number of physics steps")
-    h = max(1, round(0.5 * cfg.window_s / dt_phys))  # the true rows' central difference
-    m = max(filt.half_width(dt_phys), h)  # a sample at log index i uses i - m .. i + m
-    k_first = max(1, math.ceil(cfg.warmup_s / cfg.ctrl_dt), math.ceil(m / steps))
+    k_first = max(1, math.ceil(cfg.warmup_s / cfg.ctrl_dt), math.ceil(margin / steps))
     readings = [plant.sensor_readings().as_array()]  # type: ignore[attr-defined]
     states, touched = [plant.true_state()], [plant.flags().training_wheel]
     observed, commands = [obs], []
     end = "time"
-    n_periods = round(cfg.episode_s / cfg.ctrl_dt)
-
-    def complete() -> int:  # samples whose whole window is logged
-        k_last = (len(states) - 1 - m) // steps
-        return 0 if k_last < k_first else (k_last - k_first) // cfg.stride + 1
-
     t = 0.0
-    for k in range(n_periods):
+    for k in range(round(cfg.episode_s / cfg.ctrl_dt)):
         t = k * cfg.ctrl_dt
         cmd = exc.command(t, obs)
         plant.apply(cmd)
@@ -450,29 +467,77 @@ def run_sensor_episode(
             readings.append(r)
             states.append(st)
             touched.append(tw)
-        if complete() >= max_samples:
+        if _complete_samples(len(states), steps, k_first, cfg.stride, margin) >= max_samples:
             break
-    n = min(complete(), max_samples)
+    return SensorEpisode(
+        log=_sensor_log(plant, readings), states=states, touched=np.array(touched, dtype=bool),
+        observed=observed, commands=commands, steps=steps, end=end,
+        duration_s=t + cfg.ctrl_dt,
+    )  # fmt: skip
+
+
+def sensor_episode_rows(
+    ep: SensorEpisode,
+    cfg: ExcitationConfig,
+    filt: SensorFilterConfig,
+    margin: int,
+    max_samples: int,
+) -> tuple[list[list[float]], list[list[float]], list[bool], str]:
+    """The sensor rows of ``ep`` through ``filt``, the true-state rows of the same instants
+    and their flags (the outrigger touched within +- ``margin`` steps, ``margin`` at least
+    the filter's half window), at most ``max_samples``; and the episode's end (a non-finite
+    row ends it as a divergence)."""
+    h = max(1, round(0.5 * cfg.window_s / ep.log.dt))  # the true rows' central difference
+    if margin < max(filt.half_width(ep.log.dt), h):
+        raise ValueError("margin is narrower than the filter's or the difference's window")
+    k_first = ep.first_instant(cfg, margin)
+    n = min(_complete_samples(len(ep.states), ep.steps, k_first, cfg.stride, margin), max_samples)
     rows: list[list[float]] = []
     true_rows: list[list[float]] = []
     flags: list[bool] = []
-    if n:
-        acc = sensor_accelerations(_sensor_log(plant, readings), filt)
-        for j in range(n):
-            k = k_first + j * cfg.stride
-            i = k * steps
-            row = sensor_row(observed[k], observed[k - 1], cfg.ctrl_dt, acc, i, commands[k])
-            true_row = sample_row(states[i - h], states[i], states[i + h], commands[k])
-            if not all(math.isfinite(v) for v in (*row, *true_row)):
-                end = "diverged: non-finite sample"
-                break
-            rows.append(row)
-            true_rows.append(true_row)
-            flags.append(bool(any(touched[i - m : i + m + 1])))
-            if on_sample is not None:
-                on_sample()
-    log = _episode_log(plant, seed, len(rows), t + cfg.ctrl_dt, end, flags)
-    return rows, true_rows, flags, log
+    end = ep.end
+    if n == 0:
+        return rows, true_rows, flags, end
+    acc = sensor_accelerations(ep.log, filt)
+    st = ep.states
+    for j in range(n):
+        k = k_first + j * cfg.stride
+        i = k * ep.steps
+        row = sensor_row(ep.observed[k], ep.observed[k - 1], cfg.ctrl_dt, acc, i, ep.commands[k])
+        true_row = sample_row(st[i - h], st[i], st[i + h], ep.commands[k])
+        if not all(math.isfinite(v) for v in (*row, *true_row)):
+            end = "diverged: non-finite sample"
+            break
+        rows.append(row)
+        true_rows.append(true_row)
+        flags.append(bool(ep.touched[i - margin : i + margin + 1].any()))
+    return rows, true_rows, flags, end
+
+
+def sensor_margin(cfg: ExcitationConfig, filt: SensorFilterConfig, dt_phys: float) -> int:
+    """Log samples a sensor sample needs on either side: the filter's half window or the
+    true rows' central difference, whichever is wider."""
+    return max(filt.half_width(dt_phys), round(0.5 * cfg.window_s / dt_phys), 1)
+
+
+def run_sensor_episode(
+    plant: Plant,
+    cfg: ExcitationConfig,
+    filt: SensorFilterConfig,
+    seed: int,
+    max_samples: int,
+    on_sample: Callable[[], None] | None = None,
+) -> tuple[list[list[float]], list[list[float]], list[bool], EpisodeLog]:
+    """One episode of sensor targets on the twin ``plant`` (module docstring): the sensor
+    rows, the true-state rows of the same instants, their training-wheel flags, the log.
+    Stops once ``max_samples`` samples have their whole filter window."""
+    margin = sensor_margin(cfg, filt, physics_timestep(plant))
+    ep = log_sensor_episode(plant, cfg, seed, margin, max_samples)
+    rows, true_rows, flags, end = sensor_episode_rows(ep, cfg, filt, margin, max_samples)
+    if on_sample is not None:
+        for _ in rows:
+            on_sample()
+    return rows, true_rows, flags, _episode_log(plant, seed, len(rows), ep.duration_s, end, flags)
 
 
 class Progress:

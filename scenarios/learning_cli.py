@@ -25,8 +25,10 @@ from the observation the controller queries with, accelerations from the raw sen
 filtered offline (``learning.sensors``), with the true-state rows of the same instants kept
 beside them. The file records which (``learning.io``: ``targets``); ``train`` and
 ``evaluate`` use the file's own unless ``--targets`` picks the other (``true`` of a sensor
-file: its true-state rows; ``sensor`` of a true file is an error). ``--sensor-noise S``
-scales the twin's sensor noise (default 0, the twin's and the scenarios' default).
+file: the true accelerations of its rows, with the observation's features and nominal state,
+so nominal + GP is scored against what the truck did; ``sensor`` of a true file is an
+error). ``--sensor-noise S`` scales the twin's sensor noise (default 0, the twin's and the
+scenarios' default).
 
 ``train`` writes MODEL.npz and MODEL.report.json (hyperparameters in physical units, held-out
 rmse / coverage / NLL per output, fit time). The model records its feature set, nominal
@@ -353,8 +355,8 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
 def _prepare(ds: Any, feature_set: str | None, variant: str | None, params: Any = None,
              targets: str | None = None, path: Path | None = None) -> Any:  # fmt: skip
     """Re-featurise / re-target a data set from its raw columns if asked; ``targets`` picks
-    the target source first (a sensor set's true rows; ``UsageError`` naming ``path`` if the
-    set has no such rows)."""
+    the target source first (a sensor set's true accelerations; ``UsageError`` naming ``path``
+    if the set has none)."""
     if targets is not None:
         try:
             ds = ds.with_targets(targets)
@@ -446,7 +448,7 @@ def _train(argv: list[str]) -> int:
     ap.add_argument("--nominal", choices=NOMINAL_VARIANTS, default=None,
                     help="default: the data file's")  # fmt: skip
     ap.add_argument("--targets", choices=TARGET_SOURCES, default=None,
-                    help="default: the data file's (true of a sensor file: its true-state rows)")  # fmt: skip
+                    help="default: the data file's (true of a sensor file: its true accelerations)")  # fmt: skip
     ap.add_argument("--max-samples", type=_positive_int, default=1000, metavar="N")
     ap.add_argument("--holdout", default=None, metavar="DATA2.npz",
                     help="held-out data (default: a random 20 %% of DATA)")  # fmt: skip
@@ -566,7 +568,7 @@ def _evaluate(argv: list[str]) -> int:
     ap.add_argument("data", metavar="DATA.npz")
     ap.add_argument("--targets", choices=TARGET_SOURCES, default=None,
                     help="score against the data's true-state or sensor targets (default: the "
-                    "file's own; true of a sensor file: its true-state rows)")  # fmt: skip
+                    "file's own; true of a sensor file: its true accelerations at the observed features)")  # fmt: skip
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     ap.add_argument("--include-training-wheel", action="store_true")
     ap.add_argument("--predictor", choices=("exact", "subset", "lowrank", "sparse"), default="exact",

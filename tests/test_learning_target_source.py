@@ -10,9 +10,10 @@ import pytest
 
 from control.params import TruckParams
 from learning import io as lio
-from learning.dataset import ResidualDataset, make_dataset
+from learning.dataset import MEASURED_COLUMNS, ResidualDataset, make_dataset
 from learning.io import LearningFileError, load_dataset, read_metadata, save_dataset
-from learning.samples import Samples
+from learning.residuals import residual_targets
+from learning.samples import RAW_COLUMNS, Samples
 from learning.synthetic import generate_excitation
 
 P = TruckParams.paper_table1()
@@ -30,13 +31,17 @@ def _pair(n: int = 40) -> ResidualDataset:
     return make_dataset(noisy, P, target_source="sensor", true_samples=true, seeds=(1,), source="t")
 
 
-def test_with_targets_swaps_to_the_true_rows_and_refuses_what_is_not_there() -> None:
+def test_true_targets_of_a_sensor_set_are_the_true_accelerations_at_the_observation() -> None:
+    """Scored against the truth as the controller uses the GP: features and the nominal
+    model's state from the observation, accelerations and d v / dt from the true state."""
     ds = _pair()
     t = ds.with_targets("true")
     assert t.target_source == "true" and t.true_samples is None
-    ref = make_dataset(ds.true_samples, P)  # type: ignore[arg-type]
-    np.testing.assert_array_equal(t.features, ref.features)
-    np.testing.assert_array_equal(t.targets, ref.targets)
+    np.testing.assert_array_equal(t.features, ds.features)  # the observation's
+    for c in RAW_COLUMNS:
+        want = ds.true_samples if c in MEASURED_COLUMNS else ds.samples  # type: ignore[union-attr]
+        np.testing.assert_array_equal(t.samples[c], want[c], err_msg=c)  # type: ignore[index]
+    np.testing.assert_array_equal(t.targets, residual_targets(P, t.samples))
     assert ds.with_targets("sensor") is ds
     with pytest.raises(ValueError, match="true-state targets only"):
         t.with_targets("sensor")

@@ -100,3 +100,26 @@ def test_sensor_targets_need_the_twin() -> None:
         collect_excitation("analytic", 10, 0, targets="sensor", progress=False)
     with pytest.raises(ValueError, match="planar"):
         SensorFilterConfig(planar="gps")  # type: ignore[arg-type]
+
+
+def test_filter_study_scores_every_candidate_on_the_same_samples() -> None:
+    from scenarios import sensor_study
+
+    lines = sensor_study.study(0.0, episodes=1, seed=0, per_episode=5)
+    rows = [ln for ln in lines if ln.startswith("| accelerometer") or ln.startswith("| kinematic")]
+    assert len(rows) == len(sensor_study.CANDIDATES)
+    assert lines[-1].startswith("5 samples")
+    assert sensor_study.main(["--noise", "x"]) == 2
+
+
+def test_rows_need_a_margin_as_wide_as_the_filter() -> None:
+    from scenarios.excitation import (
+        log_sensor_episode,
+        make_collect_plant,
+        sensor_episode_rows,
+    )
+
+    cfg = ExcitationConfig(episode_s=1.0)
+    ep = log_sensor_episode(make_collect_plant("twin", False), cfg, 0, 5, 3)
+    with pytest.raises(ValueError, match="margin"):
+        sensor_episode_rows(ep, cfg, SensorFilterConfig(), 5, 3)
