@@ -102,11 +102,15 @@ class SavGol:
 class SensorFilterConfig:
     """The filters of the sensor targets (module docstring) and the planar source.
 
-    ``imu`` filters the gyro and accelerometer channels: 60 ms, cubic. ``encoder`` filters
-    the wheel speed (the ``"kinematic"`` planar source): 100 ms, quadratic; the encoder's
-    noise is larger against its derivative than the gyro's (0.01 m/s against a speed rate of
-    ~0.5 m/s^2 rms). Chosen on randomised twins against the
-    true-state targets, with and without the twin's sensor noise (``docs/learning.md``)."""
+    ``imu`` filters the gyro and accelerometer channels: 60 ms, cubic, chosen on randomised
+    twins against the true-state targets with and without the twin's sensor noise
+    (``python -m scenarios.sensor_study``, ``docs/learning.md``): with the twin's noise its
+    roll-acceleration gap is within 1 % of the best (0.35 rad/s^2 against a 2.4 rad/s^2
+    residual) and its planar gap smaller than the shorter windows'; without noise the 20 ms
+    quadratic, the true targets' own window, is closest (0.10 against 0.16), and with noise it
+    is the worst (0.56). ``encoder`` smooths the wheel speed of the ``"kinematic"`` source (its
+    derivative is that source's u_v, which cancels in the planar residual): 100 ms,
+    quadratic."""
 
     imu: SavGol = field(default_factory=lambda: SavGol(0.06, 3))
     encoder: SavGol = field(default_factory=lambda: SavGol(0.10, 2))

@@ -5,7 +5,7 @@
 For each sensor-noise level (``TwinConfig.sensor_noise``) it runs N randomised excitation
 episodes on the twin, logging the raw sensors once (``scenarios.excitation
 .log_sensor_episode``), and for every candidate in ``CANDIDATES`` (the planar source, the
-Savitzky-Golay window and degree of the IMU and of the encoder) prints the rms gap between
+Savitzky-Golay window and degree of the IMU filter) prints the rms gap between
 its residual targets and the true-state ones of the same instants, per output, with the
 true residual's rms for scale. Every candidate is scored on the same samples (the widest
 window sets the margin); training-wheel samples are left out. ``docs/learning.md`` has a
@@ -35,12 +35,16 @@ from scenarios.excitation import (
 )
 
 _ACC = "accelerometer"
-CANDIDATES: tuple[SensorFilterConfig, ...] = (
-    *(SensorFilterConfig(imu=SavGol(w, p), planar=_ACC) for w, p in
-      ((0.02, 2), (0.03, 2), (0.04, 3), (0.06, 3), (0.08, 3), (0.10, 3))),
-    *(SensorFilterConfig(imu=SavGol(0.06, 3), encoder=SavGol(w, p), planar="kinematic")
-      for w, p in ((0.06, 3), (0.10, 2), (0.20, 2))),
-)  # fmt: skip
+# the IMU filter for both planar sources; the encoder's filter only smooths the kinematic
+# source's speed (its d v / dt is the nominal model's u_v too and cancels in the residual)
+CANDIDATES: tuple[SensorFilterConfig, ...] = tuple(
+    SensorFilterConfig(imu=SavGol(w, p), planar=planar)  # type: ignore[arg-type]
+    for planar, filters in (
+        (_ACC, ((0.02, 2), (0.03, 2), (0.04, 3), (0.06, 3), (0.08, 3), (0.10, 3))),
+        ("kinematic", ((0.03, 2), (0.06, 3))),
+    )
+    for w, p in filters
+)
 
 
 def study(noise: float, episodes: int, seed: int, per_episode: int = 100) -> list[str]:
@@ -57,8 +61,8 @@ def study(noise: float, episodes: int, seed: int, per_episode: int = 100) -> lis
         f"sensor noise {noise:g}, {episodes} episodes (seed {seed}): rms gap of the residual "
         "targets to the true-state ones [m/s^2, m/s^2, rad/s^2]",
         "",
-        "| planar | IMU window, degree | encoder window, degree | x_dd | y_dd | roll_dd |",
-        "|---|---|---|---:|---:|---:|",
+        "| planar | IMU filter window, degree | x_dd | y_dd | roll_dd |",
+        "|---|---|---:|---:|---:|",
     ]
     true_rms = None
     for filt in CANDIDATES:
@@ -73,11 +77,8 @@ def study(noise: float, episodes: int, seed: int, per_episode: int = 100) -> lis
         rt = residual_targets(params, Samples(np.array(true), np.array(flags, dtype=bool)))[ok]
         gap = np.sqrt(np.mean((rs - rt) ** 2, axis=0))
         true_rms = np.sqrt(np.mean(rt**2, axis=0))
-        enc = (
-            "-" if filt.planar == _ACC else f"{filt.encoder.window_s:g} s, {filt.encoder.polyorder}"
-        )
         lines.append(
-            f"| {filt.planar} | {filt.imu.window_s:g} s, {filt.imu.polyorder} | {enc} | "
+            f"| {filt.planar} | {filt.imu.window_s:g} s, {filt.imu.polyorder} | "
             + " | ".join(f"{g:.3f}" for g in gap)
             + " |"
         )
