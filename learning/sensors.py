@@ -123,7 +123,10 @@ class SensorFilterConfig:
             )
 
     def half_width(self, dt: float) -> int:
-        """The widest filter's m: a target at log sample i depends on samples i - m .. i + m."""
+        """m of the widest filter the targets use (the encoder's only for the kinematic
+        source): a target at log sample i depends on samples i - m .. i + m."""
+        if self.planar == "accelerometer":
+            return self.imu.half_width(dt)
         return max(self.imu.half_width(dt), self.encoder.half_width(dt))
 
 

@@ -144,3 +144,9 @@ def test_bad_configs_and_logs_raise() -> None:
     with pytest.raises(ValueError, match="shape"):
         SensorLog(t=t, quat=m["quat"][:, :3], gyro=m["gyro"], accel=m["accel"],
                   wheel_speed=m["speed"], imu_to_c2=-R_C2_IMU, gravity=G)  # fmt: skip
+
+
+def test_the_margin_is_the_widest_filter_the_targets_use() -> None:
+    acc, kin = SensorFilterConfig(), SensorFilterConfig(planar="kinematic")
+    assert acc.half_width(DT) == acc.imu.half_width(DT) == 15  # 60 ms at 2 ms
+    assert kin.half_width(DT) == kin.encoder.half_width(DT) == 25  # the encoder's 100 ms
