@@ -125,7 +125,8 @@ class GPResidual:
         return np.clip((hi - r) / (hi - lo), 0.0, 1.0)
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
-        return np.column_stack([np.asarray(getattr(q, c), dtype=float) for c in self.columns])
+        """The GP's features of the query: the function that builds the training rows."""
+        return self.predictor.feature_set.build_from_columns(q)
 
     def predict(
         self, query: ResidualQuery, *, variance: bool = True, roll_gradient: bool = True
