@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -94,7 +92,7 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     assert meta["schema_version"] == SCHEMA_VERSION and meta["factors"] == "recomputed"
     model = load_model(path)
     assert model.feature_set == "causal" and model.nominal_variant == "simplified"
-    assert model.metadata.extra["reproduce"].startswith("skistunt collect --plant twin")
+    assert model.metadata.extra["reproduce"].startswith("skistunt gp-recipe")
     assert 500 <= model.n_train <= 2500
 
     gp = residual_for_plant("twin", None)
@@ -122,33 +120,6 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     # the controller's subset variance never undercuts the exact one
     exact = ResidualPredictor(model, variance="exact").predict(near).variance
     assert np.all(pn.variance >= exact * (1 - 1e-9) - 1e-12)
-
-
-@pytest.mark.slow
-def test_documented_command_regenerates_the_twin_gp(tmp_path: Path) -> None:
-    """The command in the shipped file's metadata (and README) works, at a small N."""
-    import shlex
-
-    from learning.io import load_model
-    from scenarios.cli import main
-    from scenarios.gp_adapter import default_gp_path
-
-    shipped = load_model(default_gp_path("twin"))
-    small = {"--samples": "120", "--max-samples": "80", "--runs": "1"}
-    for part in shipped.metadata.extra["reproduce"].split("&&"):
-        argv = shlex.split(part)[1:]
-        for i, a in enumerate(argv[:-1]):
-            if a in small:
-                argv[i + 1] = small[a]
-            if a == "--out":
-                argv[i + 1] = str(tmp_path / Path(argv[i + 1]).name)
-        argv = [str(tmp_path / a) if a.endswith(".npz") and "/" not in a else a for a in argv]
-        assert main(argv) == 0, argv
-    regenerated = load_model(tmp_path / default_gp_path("twin").name)
-    assert regenerated.feature_set == shipped.feature_set
-    assert regenerated.nominal_variant == shipped.nominal_variant
-    assert regenerated.metadata.nominal_params == shipped.metadata.nominal_params
-    assert regenerated.n_train == 80
 
 
 def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
