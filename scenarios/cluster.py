@@ -89,8 +89,11 @@ def connect(address: str, jobs: int) -> Iterator[Any]:
     if address == "local":
         from scenarios.sweep import single_thread_env
 
-        # a worker that dies fails its task at once; the driver sends it again (once)
-        with dask.config.set({"distributed.scheduler.allowed-failures": 0}), single_thread_env():
+        # a worker that dies fails its task at once; the driver sends it again (once). The
+        # workers' statistical profiler samples every thread's stack every 10 ms, CPU the
+        # runs need on a machine with no core to spare; nobody reads it here (no dashboard).
+        settings = {"distributed.scheduler.allowed-failures": 0, "distributed.worker.profile.enabled": False}
+        with dask.config.set(settings), single_thread_env():
             cluster = distributed.LocalCluster(
                 n_workers=jobs,
                 threads_per_worker=1,

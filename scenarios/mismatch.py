@@ -44,7 +44,7 @@ class Mismatch:
 MISMATCHES: tuple[Mismatch, ...] = (
     Mismatch("nominal", "twin.mass_scale", (1.0,), "x"),
     Mismatch("mass", "twin.mass_scale", (0.8, 1.3), "x"),
-    Mismatch("CoM height", "twin.com_height_scale", (0.85, 1.15), "x"),
+    Mismatch("CoM height", "twin.com_height_scale", (0.85, 0.95, 1.05, 1.15), "x"),
     Mismatch("phi_G error", "twin.phi_g_error_deg", (-3.0, 3.0), "deg"),
     Mismatch("friction", "twin.friction", (0.9, 1.3), "mu"),
     Mismatch("servo delay", "twin.servo_delay_s", (0.04, 0.08), "s"),
