@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from control.config import ControllerConfig
 from control.guidance import Guidance, GuidanceState
@@ -56,3 +57,24 @@ def test_braking_past_the_speed_band_is_needed_only_where_a_barrier_row_binds() 
     assert not barriers_need_braking(G, loose, plan, slacks, u_nom, 0.2, h)
     assert barriers_need_braking(G, tight, plan, slacks, u_nom, 0.2, h)
     assert not barriers_need_braking(G[:0], loose[:0], plan, slacks[:0], u_nom, 0.2, 0)
+
+
+def test_the_ramp_is_a_keep_out_disc_for_the_plans() -> None:
+    """Past the lift the truck must not drive back over its ramp: guidance plans around a
+    disc that holds the ramp's whole footprint, grown by the body's reach; without a ramp
+    there is no extra disc."""
+    from control.types import Ramp
+
+    reach = 0.3
+    cfg = CFG.with_fields("barriers", footprint_radius=reach)
+    ramp = Ramp(x=2.0, y=-1.0, yaw=0.7, length=0.8, width=0.3, height=0.1, lateral_offset=0.5)
+    g = Guidance(P, cfg, TWIN_BAND, (), ramp)
+    assert len(Guidance(P, cfg, TWIN_BAND, ()).discs) == 0 and len(g.discs) == 1
+    d = g.discs[0]
+    c, s = math.cos(ramp.yaw), math.sin(ramp.yaw)
+    foot_x, foot_y = ramp.x - s * ramp.lateral_offset, ramp.y + c * ramp.lateral_offset
+    for along in (0.0, ramp.length):
+        for across in (-ramp.width / 2, ramp.width / 2):
+            cx, cy = foot_x + c * along - s * across, foot_y + s * along + c * across
+            assert math.hypot(cx - d.x, cy - d.y) <= d.r - reach + 1e-9
+    assert float(d.radius(3.0)) == pytest.approx(d.r + cfg.planner.clearance)
