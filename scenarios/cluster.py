@@ -89,10 +89,18 @@ def connect(address: str, jobs: int) -> Iterator[Any]:
     if address == "local":
         from scenarios.sweep import single_thread_env
 
-        # a worker that dies fails its task at once; the driver sends it again (once). The
-        # workers' statistical profiler samples every thread's stack every 10 ms, CPU the
-        # runs need on a machine with no core to spare; nobody reads it here (no dashboard).
-        settings = {"distributed.scheduler.allowed-failures": 0, "distributed.worker.profile.enabled": False}
+        # A worker that dies fails its task at once; the driver sends it again (once). The
+        # rest takes CPU from the runs on a machine with no core to spare, for what nobody
+        # reads here (no dashboard): the workers' statistical profiler (every thread's stack
+        # every 10 ms), the event loops' health check (every 20 ms), the memory monitor
+        # (psutil every 100 ms; 1 s still stops a runaway worker) and the system monitor.
+        settings = {
+            "distributed.scheduler.allowed-failures": 0,
+            "distributed.worker.profile.enabled": False,
+            "distributed.admin.tick.interval": "200ms",
+            "distributed.worker.memory.monitor-interval": "1s",
+            "distributed.admin.system-monitor.interval": "2s",
+        }
         with dask.config.set(settings), single_thread_env():
             cluster = distributed.LocalCluster(
                 n_workers=jobs,
