@@ -216,21 +216,25 @@ def shared_point_rows(points: np.ndarray, w: np.ndarray) -> np.ndarray:
     )
 
 
-def shared_point_kernels(rows: np.ndarray, w: np.ndarray, Zq: np.ndarray) -> np.ndarray:
-    """exp(-|z - p|^2_W_o / 2) (3, n, n_points) for the standardised queries Zq (n, d)
-    against :func:`shared_point_rows` ``rows`` (n_points, d + 4): one product of the
-    (3 n, d + 4) rows [w_o * z, -|z|^2_W_o / 2, e_o] of every output o and query z with
+def shared_point_kernels(
+    rows: np.ndarray, w: np.ndarray, Zq: np.ndarray, outputs: tuple[int, ...] = (0, 1, 2)
+) -> np.ndarray:
+    """exp(-|z - p|^2_W_o / 2) (len(outputs), n, n_points) for the standardised queries Zq
+    (n, d) against :func:`shared_point_rows` ``rows`` (n_points, d + 4): one product of the
+    rows [w_o * z, -|z|^2_W_o / 2, e_o] of every output o of ``outputs`` and query z with
     ``rows``^T. An exponent's round-off can leave it ~1e-12 above 0 for a query on a
     training point; exp of it is 1 + 1e-12, which the variance's clip at 0 absorbs, so
     it is not clipped here (a pass as costly as the exp)."""
     n, d = Zq.shape
-    q = np.zeros((3, n, d + 4))
-    q[:, :, :d] = w[:, None, :] * Zq[None, :, :]
-    q[:, :, d] = -0.5 * ((Zq * Zq) @ w.T).T
-    for o in range(3):
-        q[o, :, d + 1 + o] = 1.0
-    arg = q.reshape(3 * n, d + 4) @ rows.T  # (3 n, n_points)
-    return np.exp(arg, out=arg).reshape(3, n, rows.shape[0])
+    k = len(outputs)
+    wo = w[list(outputs)]  # (k, d)
+    q = np.zeros((k, n, d + 4))
+    q[:, :, :d] = wo[:, None, :] * Zq[None, :, :]
+    q[:, :, d] = -0.5 * ((Zq * Zq) @ wo.T).T
+    for i, o in enumerate(outputs):
+        q[i, :, d + 1 + o] = 1.0
+    arg = q.reshape(k * n, d + 4) @ rows.T  # (k n, n_points)
+    return np.exp(arg, out=arg).reshape(k, n, rows.shape[0])
 
 
 def as_query_block(features: np.ndarray, d: int) -> tuple[np.ndarray, bool]:
@@ -390,14 +394,16 @@ class ResidualPredictor:
         w = _trsm(1.0, LT, V, side=0, lower=0, trans_a=0) if need_w else None
         return np.einsum("jn,jn->n", V, V), w
 
+    def _mean_and_droll_of(self, Eo: np.ndarray, Zq: np.ndarray, o: int) -> tuple[np.ndarray, np.ndarray]:
+        """Output o's mean and d mean / d roll (n,) each from its unscaled kernels Eo (n, N)."""
+        raw = Eo @ self._alpha_s2[o]
+        droll = (Eo @ self._alpha_roll[o] - raw * (Zq @ self._roll_c[o])) * self._y_scale[o]
+        return raw * self._y_scale[o] + self._y_mean[o], droll
+
     def _mean_and_droll(self, E: np.ndarray, Zq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean and d mean / d roll (n, 3) each from the unscaled kernels E (3, n, N)."""
-        raw = np.empty((E.shape[1], 3))
-        droll = np.empty((E.shape[1], 3))
-        for o in range(3):
-            raw[:, o] = E[o] @ self._alpha_s2[o]
-            droll[:, o] = E[o] @ self._alpha_roll[o] - raw[:, o] * (Zq @ self._roll_c[o])
-        return raw * self._y_scale + self._y_mean, droll * self._y_scale
+        parts = [self._mean_and_droll_of(E[o], Zq, o) for o in range(3)]
+        return np.column_stack([m for m, _ in parts]), np.column_stack([g for _, g in parts])
 
     def _grad(self, coef: np.ndarray, Zq: np.ndarray, o: int) -> np.ndarray:
         """sum_j coef_jn (Z_j - z_n) W_o  for coef (N, n) -> (n, d), standardised units."""
@@ -493,16 +499,8 @@ class ResidualPredictor:
         X, _ = as_query_block(features, self.dim)
         o = output
         Zq = (X - self._x_mean) * self._inv_x_scale
-        d = self.dim
-        q = np.zeros((X.shape[0], d + 4))
-        q[:, :d] = self._w[o] * Zq
-        q[:, d] = -0.5 * (Zq * Zq) @ self._w[o]
-        q[:, d + 1 + o] = 1.0
-        e = q @ self._rows.T  # (n, N)
-        np.exp(e, out=e)
-        raw = e @ self._alpha_s2[o]
-        droll = (e @ self._alpha_roll[o] - raw * (Zq @ self._roll_c[o])) * self._y_scale[o]
-        mean = raw * self._y_scale[o] + self._y_mean[o]
+        e = shared_point_kernels(self._rows, self._w, Zq, (o,))[0]  # (n, N)
+        mean, droll = self._mean_and_droll_of(e, Zq, o)
         if not variance:
             return mean, None, droll
         qv, _ = self._reduction_of(e, o)

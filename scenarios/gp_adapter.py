@@ -148,14 +148,19 @@ class GPResidual:
             mean, droll = w * mean, w * droll
         var = np.atleast_2d(var) if variance else np.zeros_like(mean)
         if self.rebase:
-            roll = np.asarray(query.roll, dtype=float)
-            mean = mean + self._shift(query, roll)
-            if roll_gradient:
-                eps = 1e-6  # [rad]; the shift is smooth, so a central difference is ample
-                droll = droll + (
-                    self._shift(query, roll + eps) - self._shift(query, roll - eps)
-                ) / (2 * eps)
+            shift, slope = self._shift_and_slope(query, roll_gradient)
+            mean, droll = mean + shift, droll + slope
         return ResidualPrediction(mean, var, droll)
+
+    def _shift_and_slope(self, q: ResidualQuery, slope: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The re-basing shift (n, 3) at the query and, if ``slope``, its d / d roll (n, 3)
+        by a central difference (the shift is smooth, so eps = 1e-6 rad is ample), else 0."""
+        roll = np.asarray(q.roll, dtype=float)
+        shift = self._shift(q, roll)
+        if not slope:
+            return shift, np.zeros_like(shift)
+        eps = 1e-6  # [rad]
+        return shift, (self._shift(q, roll + eps) - self._shift(q, roll - eps)) / (2 * eps)
 
     def predict_roll(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
         """``control.residual.ResidualModel.predict_roll``: :meth:`predict`'s roll column
@@ -168,10 +173,8 @@ class GPResidual:
             w = self.trust_weight(var, 2)
             mean, droll = w * mean, w * droll
         if self.rebase:
-            roll = np.asarray(query.roll, dtype=float)
-            mean = mean + self._shift(query, roll)[:, 2]
-            eps = 1e-6  # [rad], as in predict
-            droll = droll + (self._shift(query, roll + eps)[:, 2] - self._shift(query, roll - eps)[:, 2]) / (2 * eps)
+            shift, slope = self._shift_and_slope(query, True)
+            mean, droll = mean + shift[:, 2], droll + slope[:, 2]
         return mean, droll
 
     def predict_along(self, query: ResidualQuery) -> ResidualPrediction:
@@ -185,7 +188,7 @@ class GPResidual:
         if self.trust_ratio is not None:
             mean = self.trust_weight(var0) * mean
         if self.rebase:
-            mean = mean + self._shift(query, np.asarray(query.roll, dtype=float))
+            mean = mean + self._shift_and_slope(query, False)[0]
         var = np.repeat(var0, n, axis=0)
         return ResidualPrediction(mean, var, np.zeros_like(var))
 

@@ -39,14 +39,14 @@ import argparse
 import contextlib
 import io
 import json
-import os
 import shlex
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+from scenarios.results import atomic_write_bytes, atomic_write_text
 
 PROG = "skistunt"
 POLICY = ("twin-slalom", "twin-obstacle", "twin-circle", "twin-sharp-turn", "twin-ramp")
@@ -130,15 +130,6 @@ def _ratio(rec: RoundRecord) -> float:
     return m["rmse_gp"] / m["rmse_nominal"] if m["rmse_nominal"] > 0 else 1.0
 
 
-def _atomic_json(path: Path, obj: Any) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(json.dumps(obj, indent=2) + "\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 class Recipe:
     """Runs the recipe into ``out`` (module docstring); ``log`` takes the progress lines."""
 
@@ -172,16 +163,14 @@ class Recipe:
             raise RecipeError(f"{PROG} {command} failed (exit {code}): {last[0]}")
 
     def _record(self) -> None:
-        _atomic_json(
-            self.out / "recipe.json",
-            {
-                "command": self.command,
-                "config": asdict(self.cfg),
-                "rounds": [asdict(r) for r in self.rounds],
-                "stop_reason": self.stop_reason,
-                "chosen_round": self.chosen,
-            },
-        )
+        record = {
+            "command": self.command,
+            "config": asdict(self.cfg),
+            "rounds": [asdict(r) for r in self.rounds],
+            "stop_reason": self.stop_reason,
+            "chosen_round": self.chosen,
+        }
+        atomic_write_text(self.out / "recipe.json", json.dumps(record, indent=2) + "\n")
 
     def _collect_policy(self, r: int, gp: Path) -> tuple[Path, dict[str, Any]]:
         cfg = self.cfg
@@ -360,12 +349,7 @@ def _recipe(argv: list[str]) -> int:
         print(f"{PROG}: gp-recipe: {exc}", file=sys.stderr)
         return 1
     if args.ship:
-        import shutil
-
-        ship = Path(args.ship)
-        tmp = ship.with_name(f".{ship.name}.tmp")
-        shutil.copyfile(chosen, tmp)
-        os.replace(tmp, ship)
+        ship = atomic_write_bytes(Path(args.ship), chosen.read_bytes())
         print(f"shipped -> {ship}")
     print(f"model -> {chosen}; rounds: {out / 'recipe.json'}")
     return EXIT_OK

@@ -22,13 +22,13 @@ import argparse
 import csv
 import json
 import math
-import os
 import statistics
 import sys
-import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
+
+from scenarios.results import atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -170,13 +170,6 @@ def table_markdown(table: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m scenarios.mismatch", description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True)
@@ -198,9 +191,9 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp)
     table["mismatches"] = [asdict(m) for m in MISMATCHES]
-    _atomic_write(out / "mismatch.json", json.dumps(table, indent=2) + "\n")
+    atomic_write_text(out / "mismatch.json", json.dumps(table, indent=2) + "\n")
     md = table_markdown(table)
-    _atomic_write(out / "mismatch.md", md)
+    atomic_write_text(out / "mismatch.md", md)
     print(md)
     return 0
 

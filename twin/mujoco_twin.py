@@ -248,11 +248,12 @@ class TruckTwin:
         self.data = mujoco.MjData(self.model)
         self.ids = _Ids.resolve(self.model)
         self.nominal = rnd.NominalSnapshot.take(self.model)
-        self.params = params or measure_truck_params(self.model)
+        measured = measure_truck_params(self.model)
+        self.params = params or measured
         # [m] the chassis CoM shift that moves the whole truck's CoM by z_G (com_height_scale)
         truck_mass = float(self.nominal.body_mass.sum())
         chassis_mass = float(self.model.body_mass[self.nominal.chassis_id])
-        self._com_dz_unit = measure_truck_params(self.model).z_g * truck_mass / chassis_mass
+        self._com_dz_unit = measured.z_g * truck_mass / chassis_mass
         self.phi_g = self.params.phi_g
         self._stop_tilt = training_wheel_stop_tilt(self.model)
         self.wheel_radius = float(self.model.geom_size[self.model.geom(names.tyre("rr")).id, 0])
