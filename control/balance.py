@@ -16,6 +16,27 @@ Two integral terms the paper does not have (``BalanceConfig``):
   another rate.
 
 The target is clipped to the roll band: the GP's term can push the equilibrium past it.
+
+The GP's steer-rate dependence (``learning.gp_steer_rate = "input_gain"``). The residual was
+learnt as mu(x, steer, steer_rate), with the steer rate over the control period the
+acceleration is averaged over; on the twin its slope m = d mu / d steer_rate is the yaw
+acceleration the nominal model drops (~2.5 rad/s^2 per rad/s). The rate over the coming
+period is the one this cycle's command makes: with a first-order servo of time constant tau,
+steer_rate = beta (steer(u) - steer_prev) / dt, beta = 1 - exp(-dt / tau), from the change
+of the servo's set point (last cycle's command steer_prev, not the observed steer: a loaded
+servo's steady error would read as a rate, ~75 rad/s^2 per rad of it). Linearised about the
+quasi-steady law's answer u0, steer(u) ~ delta0 + kappa (u - u0), the residual is affine in u,
+
+    mu(u) = mu0 + dg (u - u0) + m (beta / dt) (delta0 - steer_prev),   dg = m beta kappa / dt,
+
+so the law and the roll filter see the roll dynamics roll_dd = f + r + (g_roll + dg) u, a
+change of the input gain, and solve for u at once (the fixed point u = law(mu(u)) diverges
+when dg > g_roll, as it is on the twin). A learnt slope may take away at most half of
+g_roll (as in the BEM). The steer itself stays where the quasi-steady law asks, at the
+observed one: the GP's slope in the steer at a fixed roll is off its data (in a balanced
+turn the steer follows the roll), and taken as an input gain too it undid the GP's gain on
+twin-circle (4.16 against 2.75 deg of roll tracking, docs/learning.md). The steady states
+are unchanged (rate 0 there): the BEM and the MPC use mu(x, steer, 0).
 """
 
 from __future__ import annotations
@@ -28,7 +49,7 @@ import numpy as np
 
 from control.bem import bem_gradient, bem_newton
 from control.config import ControllerConfig
-from control.nominal import balance_roll_closed_form
+from control.nominal import balance_roll_closed_form, roll_gain
 from control.params import TruckParams
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_law import RollLawGains, roll_law_yaw_rate, scheduled_gains
@@ -36,6 +57,9 @@ from control.turns import TurnSet
 from control.types import RollBand, TruckState
 
 Phase = str
+
+STEER_RATE_STEP = 0.2  # [rad/s] finite-difference step of d mu / d steer_rate (GP length scales ~1 rad/s)
+YAW_RATE_STEP = 1e-3  # [rad/s] finite-difference step of d steer / d u_yaw
 
 
 @dataclass(frozen=True)
@@ -52,13 +76,15 @@ class BalanceState:
 @dataclass(frozen=True)
 class BalanceOutput:
     """The yaw rate to apply before the roll filter [rad/s], the BEM target and its rate
-    [rad, rad/s], Newton's iterations, and the GP roll mean the law used [rad/s^2]."""
+    [rad, rad/s], Newton's iterations, and the GP roll term the law used [rad/s^2] (with the
+    steer-rate term: its offset r, and its input gain change)."""
 
     u_yaw: float
     roll_target: float
     roll_target_rate: float
     bem_iterations: int
     roll_mu: float
+    roll_gain_change: float = 0.0  # dg [rad/s^2 per rad/s] of the steer-rate term (module docstring)
 
 
 class Balance:
@@ -83,10 +109,12 @@ class Balance:
         planned_steer: float,
         roll_mu: float,
         steer_of: Callable[[float], float],
+        steer_cmd_prev: float = 0.0,
     ) -> tuple[BalanceOutput, BalanceState]:
         """``plan`` (H, 2): the certified plan; ``planned_steer`` [rad]: the steer of its first
         yaw rate (where the GP is asked for the BEM); ``roll_mu``: the GP roll mean at the state;
-        ``steer_of``: yaw rate -> steer command (for the GP term's fixed point)."""
+        ``steer_of``: yaw rate -> steer command (for the GP term's fixed point);
+        ``steer_cmd_prev`` [rad]: last cycle's steer command (the servo's set point)."""
         cfg, p = self.cfg, self.p
         bc = cfg.balance
         speed = max(obs.speed, cfg.steering.min_speed)
@@ -118,6 +146,7 @@ class Balance:
 
         gains = scheduled_gains(bc.kp, bc.kd, obs.speed, bc.gain_schedule_speed)
         mu = roll_mu if cfg.learning.gp_in_roll_law else 0.0
+        dg = 0.0
         if phase == "balance":
             st = self._roll_integral(st, obs.roll - roll_e)
             u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
@@ -125,7 +154,11 @@ class Balance:
             # at the last steer feeds the steer back one cycle late: optionally evaluate it at
             # the steer the law asks for, a fixed point u = law(mu(steer(u))).
             if cfg.learning.gp_in_roll_law and not isinstance(self.residual, ZeroResidual):
-                for _ in range(cfg.learning.gp_input_iterations):
+                if cfg.learning.gp_steer_rate == "input_gain":
+                    mu, dg = self._steer_rate_term(obs, u, steer_of, steer_cmd_prev)
+                    g = roll_gain(p, obs.roll, max(obs.speed, cfg.steering.min_speed))
+                    u = g * self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st) / (g + dg)
+                for _ in range(cfg.learning.gp_input_iterations if cfg.learning.gp_steer_rate != "input_gain" else 0):
                     stv = steer_of(u)
                     rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
                     q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
@@ -135,11 +168,38 @@ class Balance:
             u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
         else:
             u = u_plan
-        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu)
+        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu, dg)
         st = replace(st, bem_offset=offset, roll_e_prev=bem_plan[0] if phase == "balance" else 0.0)
         return out, st
 
     # ------------------------------------------------------------------ pieces
+    def _steer_rate_term(
+        self, obs: TruckState, u0: float, steer_of: Callable[[float], float], steer_cmd_prev: float
+    ) -> tuple[float, float]:
+        """(r [rad/s^2], dg [rad/s^2 per rad/s]) of the steer-rate term (module docstring),
+        linearised about the quasi-steady law's yaw rate ``u0``: one GP query of two rows, at
+        steer rate 0 and ``STEER_RATE_STEP``, both at the observed steer (where the
+        quasi-steady law asks). A saturated steer (kappa = 0) keeps only the rate the
+        set-point change already made."""
+        cfg, p = self.cfg, self.p
+        delta0 = steer_of(u0)
+        kappa = (steer_of(u0 + YAW_RATE_STEP) - delta0) / YAW_RATE_STEP
+        q = ResidualQuery(
+            np.full(2, obs.x_dot), np.full(2, obs.y_dot), np.full(2, obs.roll), np.full(2, obs.roll_rate),
+            np.full(2, obs.steer), np.full(2, obs.speed), np.array([0.0, STEER_RATE_STEP]),
+        )  # fmt: skip
+        mean = self.residual.predict_roll(q)[0]
+        mu0 = float(mean[0])
+        per_rate = float(mean[1] - mean[0]) / STEER_RATE_STEP * self._servo_beta() / cfg.dt
+        g = roll_gain(p, obs.roll, max(obs.speed, cfg.steering.min_speed))
+        dg = max(per_rate * kappa, -0.5 * g)
+        return mu0 - dg * u0 + per_rate * (delta0 - steer_cmd_prev), dg
+
+    def _servo_beta(self) -> float:
+        """The share of a set-point change the servo makes within one period, 1 - exp(-dt / tau)."""
+        tau = self.cfg.steering.servo_time_constant
+        return 1.0 - math.exp(-self.cfg.dt / tau) if tau > 0 else 1.0
+
     def _law(self, obs: TruckState, roll_e: float, roll_e_dot: float, roll_e_dd: float,
              gains: RollLawGains, mu: float, st: BalanceState) -> float:  # fmt: skip
         """Eq 21 with the roll integral as a disturbance estimate beside the GP term."""

@@ -30,7 +30,7 @@ from typing import Any, Literal
 CbfGains = Literal["poles", "paper"]
 MarginKind = Literal["none", "paper", "sigma"]
 BemMethod = Literal["newton", "gradient"]
-GpSteerRate = Literal["zero", "measured"]
+GpSteerRate = Literal["zero", "measured", "input_gain"]
 MpcBackend = Literal["clarabel", "cvxpy"]
 GuidanceKind = Literal["planner", "paper"]
 InitiationKind = Literal["none", "sharp-turn", "ramp"]
@@ -210,6 +210,7 @@ class SteeringConfig:
     steer_max: float = param(math.radians(30.0), "rad", "steer angle bound", gt=0.0, le=math.radians(60.0))
     steer_rate_max: float = param(math.radians(400.0), "rad/s", "steer rate bound", gt=0.0)
     min_speed: float = param(0.5, "m/s", "speed floor of steer-from-yaw-rate (singular at v = 0)", gt=0.0)
+    servo_time_constant: float = param(0.02, "s", "first-order lag of the steering servo as the controller models it (the twin's kv / kp); 0 = ideal", ge=0.0)
 
 
 @dataclass(frozen=True)
@@ -219,7 +220,7 @@ class LearningConfig:
     use_gp: bool = param(True, "", "use the residual model (set by --no-gp)")
     gp_in_roll_law: bool = param(True, "", "the GP roll mean in the roll law and the roll filter")
     gp_input_iterations: int = param(0, "", "fixed-point steps for the GP term's steer dependence in the roll law", ge=0)
-    gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt')
+    gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt; "input_gain": the roll law and filter take the learned d mu / d steer_rate as a change of their input gain (control.balance)')
     gp_planar: bool = param(True, "", "the GP's lateral planar mean in the prediction and the nominal law")
 
 

@@ -157,12 +157,14 @@ class SkiStuntController:
         planned_steer = steer_command(p, cfg, st.steering, obs, float(u_plan[1]), rate_limited=False).steer
         b, bs = self.balance.step(
             st.balance, obs, g.phase, sp.plan, sp.u_yaw_last_plan, g.band, planned_steer,
-            float(mu[2]), lambda u: steer_command(p, cfg, st.steering, obs, u).steer,
+            float(mu[2]), lambda u: steer_command(p, cfg, st.steering, obs, u).steer, st.steering.steer_cmd,
         )  # fmt: skip
         # roll filter: the applied input re-checked on the roll barriers (DESIGN 2 item 9)
         u_applied, f_active, f_infeasible = b.u_yaw, False, False
         if cfg.barriers.use_cbf and cfg.safety.roll_cbf and g.phase != "four-wheel":
-            f = filter_yaw_rate(p, cfg, self.roll_gains, obs, b.u_yaw, b.roll_mu, roll_max, roll_margin_h)
+            f = filter_yaw_rate(
+                p, cfg, self.roll_gains, obs, b.u_yaw, b.roll_mu, roll_max, roll_margin_h, b.roll_gain_change
+            )  # fmt: skip
             u_applied, f_active, f_infeasible = f.u_yaw, f.active, f.infeasible
         # steering
         steer = steer_command(p, cfg, st.steering, obs, u_applied)

@@ -44,16 +44,19 @@ def filter_yaw_rate(
     roll_mu: float,
     roll_max: float,
     roll_margin: float = 0.0,
+    gain_change: float = 0.0,
 ) -> FilteredYawRate:
     """``u_yaw`` [rad/s] filtered by the roll barriers at the observed state; ``roll_mu`` the
-    GP roll mean [rad/s^2] in the drift, ``roll_max`` [rad] the upper bound in use,
-    ``roll_margin`` [rad^2] the paper's variance margin on h_roll."""
+    GP roll term [rad/s^2] in the drift, ``roll_max`` [rad] the upper bound in use,
+    ``roll_margin`` [rad^2] the paper's variance margin on h_roll, ``gain_change`` the GP's
+    change of the input gain [rad/s^2 per rad/s] (``control.balance``: the same model as the
+    roll law's)."""
     speed = max(obs.speed, cfg.steering.min_speed)
     iv = roll_input_interval(
         obs.roll,
         obs.roll_rate,
         roll_drift(p, obs.roll) + roll_mu,
-        roll_gain(p, obs.roll, speed),
+        roll_gain(p, obs.roll, speed) + gain_change,
         roll_max=roll_max,
         roll_rate_max=cfg.safety.roll_rate_max * (1.0 - cfg.barriers.sampled_rate_margin),
         phi_g=p.phi_g,
