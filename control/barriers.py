@@ -172,33 +172,50 @@ def obstacle_hocbf_batch(
     gains: HocbfGains,
     margin: np.ndarray,
 ) -> ObstacleHocbfBatch:
-    """``obstacle_hocbf`` vectorised over points and obstacles (the same formulas, one numpy
-    call each, for the MPC's n obstacles x H steps): p (H, 4), u and accel_offset (H, 2),
-    centers (n, 2), rho and margin (n,). The scalar function stays the readable reference."""
-    dx = p[None, :, 0] - centers[:, 0, None]  # (n, H)
-    dy = p[None, :, 1] - centers[:, 1, None]
-    vx, vy = p[:, 2], p[:, 3]  # (H,)
-    uv, uy = u[:, 0], u[:, 1]
-    v = np.maximum(np.hypot(vx, vy), 1e-6)
-    v3 = v * v * v
-    ax = vx / v * uv - vy * uy + accel_offset[:, 0]
-    ay = vy / v * uv + vx * uy + accel_offset[:, 1]
-    j00, j01 = uv * vy * vy / v3, -uv * vx * vy / v3 - uy
-    j10, j11 = -uv * vx * vy / v3 + uy, uv * vx * vx / v3
+    """``obstacle_hocbf`` at H points for n obstacles (the MPC's n obstacles x H steps):
+    p (H, 4), u and accel_offset (H, 2) (or (H, 3): the planar columns are read), centers
+    (n, 2), rho and margin (n,). The scalar function stays the readable reference.
+
+    Each (obstacle, step) pair is a few dozen float operations, so they run on plain
+    floats (~50 ns an operation, against ~1 us a numpy call on arrays of a few elements),
+    with the scalar function's expressions in its order (the same floats, bit for bit; the
+    speed is numpy's hypot, as there); the results land in one (H, n, 9) array whose views
+    are the fields."""
+    n, h = centers.shape[0], p.shape[0]
     k0, k1 = gains.k0, gains.k1
-    h = dx * dx + dy * dy - (rho * rho)[:, None] - margin[:, None]
-    h_dot = 2.0 * (dx * vx + dy * vy)
-    h_dd = 2.0 * (vx * vx + vy * vy) + 2.0 * (dx * ax + dy * ay)
-    value = h_dd + k1 * h_dot + k0 * h
-    d_p = np.empty((*dx.shape, 4))
-    d_p[..., 0] = 2.0 * ax + 2.0 * k1 * vx + 2.0 * k0 * dx
-    d_p[..., 1] = 2.0 * ay + 2.0 * k1 * vy + 2.0 * k0 * dy
-    d_p[..., 2] = 4.0 * vx + 2.0 * (dx * j00 + dy * j10) + 2.0 * k1 * dx
-    d_p[..., 3] = 4.0 * vy + 2.0 * (dx * j01 + dy * j11) + 2.0 * k1 * dy
-    d_u = np.empty((*dx.shape, 2))
-    d_u[..., 0] = h_dot / v
-    d_u[..., 1] = 2.0 * (-dx * vy + dy * vx)
-    return ObstacleHocbfBatch(h=h, h_dot=h_dot, value=value, d_p=d_p, d_u=d_u)
+    two_k0, two_k1 = 2.0 * k0, 2.0 * k1
+    obstacles = [
+        (cx, cy, r * r, m) for (cx, cy), r, m in zip(centers.tolist(), rho.tolist(), margin.tolist(), strict=True)
+    ]  # fmt: skip
+    speeds = np.maximum(np.hypot(p[:, 2], p[:, 3]), 1e-6).tolist()
+    flat: list[float] = []
+    for (x, y, vx, vy), (uv, uy), off, v in zip(p.tolist(), u.tolist(), accel_offset.tolist(), speeds, strict=True):
+        v3 = v * v * v
+        # a = M(vel) u + offset, M = [[vx/v, -vy], [vy/v, vx]] (see planar_accel_and_jacobians)
+        ax = vx / v * uv - vy * uy + off[0]
+        ay = vy / v * uv + vx * uy + off[1]
+        j00, j01 = uv * vy * vy / v3, -uv * vx * vy / v3 - uy
+        j10, j11 = -uv * vx * vy / v3 + uy, uv * vx * vx / v3
+        vel2 = 2.0 * (vx * vx + vy * vy)
+        px, py = 2.0 * ax + two_k1 * vx, 2.0 * ay + two_k1 * vy
+        for cx, cy, rho2, m in obstacles:
+            dx, dy = x - cx, y - cy
+            hv = dx * dx + dy * dy - rho2 - m
+            h_dot = 2.0 * (dx * vx + dy * vy)
+            value = vel2 + 2.0 * (dx * ax + dy * ay) + k1 * h_dot + k0 * hv
+            flat += (
+                hv, h_dot, value,
+                px + two_k0 * dx,
+                py + two_k0 * dy,
+                4.0 * vx + 2.0 * (dx * j00 + dy * j10) + two_k1 * dx,
+                4.0 * vy + 2.0 * (dx * j01 + dy * j11) + two_k1 * dy,
+                h_dot / v,
+                2.0 * (-dx * vy + dy * vx),
+            )  # fmt: skip
+    out = np.array(flat, dtype=float).reshape(h, n, 9).transpose(1, 0, 2)  # (n, H, 9) view
+    return ObstacleHocbfBatch(
+        h=out[:, :, 0], h_dot=out[:, :, 1], value=out[:, :, 2], d_p=out[:, :, 3:7], d_u=out[:, :, 7:9]
+    )
 
 
 def head_on_alignment(pos: np.ndarray, yaw: float, center: np.ndarray, rho: float) -> float:

@@ -146,28 +146,28 @@ def closed_loop_rollout(
     g, kp, kd = model.gravity, model.kp, model.kd
     k1, k2, mu, re_off = model.k_gravity, model.k_steer, model.roll_mu, model.roll_e_offset
     h2 = 0.5 * dt * dt
-    s = tuple(float(v) for v in s0)
-    states = [s]
-    # per step: d[ax, ay]/d[vx, vy, roll, w] (8), d roll_dd/d[vx, vy, roll, w] (4),
-    # d[ax, ay]/d[u_v, u_yaw] row-major (4), d roll_dd/d u_yaw, ax, ay
-    coefs: list[tuple[float, ...]] = []
+    atan, cos, sin, tan, hypot = math.atan, math.cos, math.sin, math.tan, math.hypot
+    x, y, vx, vy, r, w = s0.tolist()
+    # flat per step: the state after it (6), then d[ax, ay]/d[vx, vy, roll, w] (8),
+    # d roll_dd/d[vx, vy, roll, w] (4), d[ax, ay]/d[u_v, u_yaw] row-major (4),
+    # d roll_dd/d u_yaw, ax, ay (``_COEF``: 25 floats a step; one array at the end)
+    flat: list[float] = []
     offsets = accel_offset.tolist()
     if accel_offset.shape[1] == 2:
         offsets = [(ox, oy, mu) for ox, oy in offsets]
     for (uv, uy), (ox, oy, mu) in zip(u.tolist(), offsets, strict=True):
-        x, y, vx, vy, r, w = s
-        v = max(math.hypot(vx, vy), 1e-3)
+        v = max(hypot(vx, vy), 1e-3)
         c, sn = vx / v, vy / v
         q = -v * uy / g
         den = 1.0 + q * q
-        re = math.atan(q) + re_off
+        re = atan(q) + re_off
         dre_dv, dre_duy = (-uy / g) / den, (-v / g) / den
         rdd = -kp * (r - re) - kd * w
         drdd_vx, drdd_vy, drdd_uy = kp * dre_dv * c, kp * dre_dv * sn, kp * dre_duy
-        cr = math.cos(r)
+        cr = cos(r)
         k2c = k2 * cr
-        lat = (rdd - k1 * math.sin(r) - mu) / k2c
-        dlat_r = (-kp - k1 * cr) / k2c + lat * math.tan(r)
+        lat = (rdd - k1 * sin(r) - mu) / k2c
+        dlat_r = (-kp - k1 * cr) / k2c + lat * tan(r)
         dlat_w, dlat_vx, dlat_vy, dlat_uy = -kd / k2c, drdd_vx / k2c, drdd_vy / k2c, drdd_uy / k2c
         v3 = v * v * v
         dc_vx, dc_vy = vy * vy / v3, -vx * vy / v3
@@ -176,57 +176,61 @@ def closed_loop_rollout(
         ax = uv * c + lat * nx + ox
         ay = uv * sn + lat * ny + oy
         w_next = w + dt * rdd
-        s = (x + dt * vx + h2 * ax, y + dt * vy + h2 * ay, vx + dt * ax, vy + dt * ay)
-        s += (r + dt * w_next, w_next)
-        states.append(s)
-        coefs.append(
-            (
-                uv * dc_vx - lat * ds_vx + nx * dlat_vx,
-                uv * dc_vy - lat * ds_vy + nx * dlat_vy,
-                nx * dlat_r,
-                nx * dlat_w,
-                uv * ds_vx + lat * dc_vx + ny * dlat_vx,
-                uv * ds_vy + lat * dc_vy + ny * dlat_vy,
-                ny * dlat_r,
-                ny * dlat_w,
-                drdd_vx,
-                drdd_vy,
-                -kp,
-                -kd,
-                c,
-                nx * dlat_uy,
-                sn,
-                ny * dlat_uy,
-                drdd_uy,
-                ax,
-                ay,
-            )
-        )
-    h = len(coefs)
-    cf = np.array(coefs, dtype=float).reshape(h, 19)
+        x, y, vx_n, vy_n = x + dt * vx, y + dt * vy, vx + dt * ax, vy + dt * ay
+        x, y = x + h2 * ax, y + h2 * ay
+        r, w = r + dt * w_next, w_next
+        flat += (
+            x, y, vx_n, vy_n, r, w,
+            uv * dc_vx - lat * ds_vx + nx * dlat_vx,
+            uv * dc_vy - lat * ds_vy + nx * dlat_vy,
+            nx * dlat_r,
+            nx * dlat_w,
+            uv * ds_vx + lat * dc_vx + ny * dlat_vx,
+            uv * ds_vy + lat * dc_vy + ny * dlat_vy,
+            ny * dlat_r,
+            ny * dlat_w,
+            drdd_vx, drdd_vy, -kp, -kd,
+            c, nx * dlat_uy, sn, ny * dlat_uy,
+            drdd_uy, ax, ay,
+        )  # fmt: skip
+        vx, vy = vx_n, vy_n
+    h = u.shape[0]
+    cf = np.array(flat, dtype=float).reshape(h, _COEF)
+    states = np.empty((h + 1, STATE_DIM))
+    states[0] = s0
+    states[1:] = cf[:, :STATE_DIM]
+    d4 = cf[:, 6:14].reshape(h, 2, 4)  # d[ax, ay] / d[vx, vy, roll, w]
     da_ds = np.zeros((h, 2, STATE_DIM))  # a does not depend on the position
-    da_ds[:, :, 2:] = cf[:, :8].reshape(h, 2, 4)
-    drdd = cf[:, 8:12]  # d roll_dd / d [vx, vy, roll, w]
-    da_du = cf[:, 12:16].reshape(h, 2, INPUT_DIM)
-    a_mat = np.repeat(np.eye(STATE_DIM)[None], h, axis=0)
-    a_mat[:, 0, 2] = a_mat[:, 1, 3] = dt
-    a_mat[:, 0:2] += h2 * da_ds
-    a_mat[:, 2:4] += dt * da_ds
-    a_mat[:, 5, 2:] += dt * drdd
+    da_ds[:, :, 2:] = d4
+    da_du = cf[:, 18:22].reshape(h, 2, INPUT_DIM)
+    # A_k = I + dt (position from velocity) + the acceleration's and roll_dd's rows; adding
+    # the zero columns of da_ds would change no entry, so only columns 2: are written
+    a_mat = _step_matrix_base(h, dt).copy()
+    a_mat[:, 0:2, 2:] += h2 * d4
+    a_mat[:, 2:4, 2:] += dt * d4
+    a_mat[:, 5, 2:] += dt * cf[:, 14:18]
     a_mat[:, 4] += dt * a_mat[:, 5]  # roll+ = roll + dt w+
     b_mat = np.zeros((h, STATE_DIM, INPUT_DIM))
     b_mat[:, 0:2] = h2 * da_du
     b_mat[:, 2:4] = dt * da_du
-    b_mat[:, 5, 1] = dt * cf[:, 16]
+    b_mat[:, 5, 1] = dt * cf[:, 22]
     b_mat[:, 4, 1] = dt * b_mat[:, 5, 1]
     return ClosedLoopRollout(
-        s=np.array(states, dtype=float).reshape(h + 1, STATE_DIM),
-        a_mat=a_mat,
-        b_mat=b_mat,
-        accel=cf[:, 17:19],
-        da_ds=da_ds,
-        da_du=da_du,
+        s=states, a_mat=a_mat, b_mat=b_mat, accel=cf[:, 23:25], da_ds=da_ds, da_du=da_du
     )
+
+
+_COEF = 25  # floats per step in ``closed_loop_rollout``'s flat list
+
+
+@lru_cache(maxsize=64)
+def _step_matrix_base(horizon: int, dt: float) -> np.ndarray:
+    """(H, 6, 6) read-only: the identity with dt at (x, x_dot) and (y, y_dot), the part of
+    every step's A_k that does not depend on the state (``closed_loop_rollout``)."""
+    base = np.repeat(np.eye(STATE_DIM)[None], horizon, axis=0)
+    base[:, 0, 2] = base[:, 1, 3] = dt
+    base.setflags(write=False)
+    return base
 
 
 def closed_loop_step(
@@ -249,14 +253,17 @@ def input_sensitivities(a_mat: np.ndarray, b_mat: np.ndarray) -> np.ndarray:
     """Gamma_k = d s_k / d U for U = [u_0; ...; u_{H-1}] (2H,): (H+1, 6, 2H), from
         Gamma_0 = 0,  Gamma_{k+1} = A_k Gamma_k + B_k E_k   (E_k selects u_k).
     Gamma_k is block lower triangular: its columns for u_j, j >= k, are zero (causality), so
-    only the 2k leading columns are multiplied (H small products instead of H full ones)."""
+    only the 2k leading columns are multiplied (H small products instead of H full ones).
+    Every B_k is written first, in one assignment: the product of step k reads columns
+    < 2k of Gamma_k (B_{k-1} among them) and writes the same columns of Gamma_{k+1}, so it
+    never touches the block B_k sits in."""
     h = a_mat.shape[0]
     gamma = np.zeros((h + 1, STATE_DIM, INPUT_DIM * h))
-    for k in range(h):
+    steps = np.arange(h)
+    gamma.reshape(h + 1, STATE_DIM, h, INPUT_DIM)[steps + 1, :, steps, :] = b_mat
+    for k in range(1, h):
         cols = INPUT_DIM * k
-        if k:
-            np.matmul(a_mat[k], gamma[k, :, :cols], out=gamma[k + 1, :, :cols])
-        gamma[k + 1, :, cols : cols + INPUT_DIM] = b_mat[k]
+        np.matmul(a_mat[k], gamma[k, :, :cols], out=gamma[k + 1, :, :cols])
     return gamma
 
 
@@ -341,7 +348,9 @@ class _QpTemplate:
     and the constant entries of G (slack -1, plan-rate +-1). Built once, read-only."""
 
     G: np.ndarray  # (n_obs H + 2H, 2H + n_obs H), constant entries only
-    u_rows: np.ndarray  # (2H,) rows of L holding the input penalty, one per input
+    u_diag: np.ndarray  # (2H,) flat indices into L of the input penalty, one per input
+    u_input: np.ndarray  # (2H,) which input (0 = u_v, 1 = u_yaw) each of them weighs
+    slack: np.ndarray  # (2H + n_obs H,) 1 at the slacks, 0 at the inputs
     chi: np.ndarray  # (6,) CHI_FROM_S as an index array
 
 
@@ -358,8 +367,15 @@ def _qp_template(horizon: int, n_obstacles: int) -> _QpTemplate:
             G[row, INPUT_DIM * k + 1] = sign
             if k > 0:
                 G[row, INPUT_DIM * (k - 1) + 1] = -sign
-    tpl = _QpTemplate(G=G, u_rows=6 * h + np.arange(n_u), chi=np.array(CHI_FROM_S))
-    for arr in (tpl.G, tpl.u_rows, tpl.chi):
+    n_var = n_u + n * h
+    tpl = _QpTemplate(
+        G=G,
+        u_diag=(6 * h + np.arange(n_u)) * n_var + np.arange(n_u),
+        u_input=np.arange(n_u) % INPUT_DIM,
+        slack=(np.arange(n_var) >= n_u).astype(float),
+        chi=np.array(CHI_FROM_S),
+    )
+    for arr in (tpl.G, tpl.u_diag, tpl.u_input, tpl.slack, tpl.chi):
         arr.setflags(write=False)
     return tpl
 
@@ -386,10 +402,8 @@ def hocbf_rows(
     """
     h = u_bar.shape[0]
     n = len(obstacles)
-    centers = np.array([(ob.x, ob.y) for ob in obstacles], dtype=float).reshape(n, 2)
-    rho = np.array([ob.rho for ob in obstacles], dtype=float)
-    margin = np.array([ob.h_margin for ob in obstacles], dtype=float)
-    lin = obstacle_hocbf_batch(s_bar[:h, :4], u_bar, accel_offset, centers, rho, gains, margin)
+    ob = np.array([(o.x, o.y, o.rho, o.h_margin) for o in obstacles], dtype=float).reshape(n, 4)
+    lin = obstacle_hocbf_batch(s_bar[:h, :4], u_bar, accel_offset, ob[:, :2], ob[:, 2], gains, ob[:, 3])
     # (H, n, 4) @ (H, 4, 2H): one batched product over the steps
     grad = np.matmul(lin.d_p.transpose(1, 0, 2), gamma[:h, :4, :])  # (H, n, 2H)
     steps = np.arange(h)
@@ -424,11 +438,10 @@ def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
     l = np.empty(6 * h + n_u)
     L[: 6 * h, :n_u] = (sw[:, None] * g_chi).reshape(6 * h, n_u)
     l[: 6 * h] = (sw * (pr.ref - s_bar[1:, tpl.chi] + g_chi @ u_bar_flat)).reshape(-1)
-    L[tpl.u_rows, np.arange(n_u)] = np.tile(su, h)
+    L.ravel()[tpl.u_diag] = su[tpl.u_input]
     l[6 * h :] = (su * pr.u_nom).reshape(-1)
 
-    c = np.zeros(n_var)
-    c[n_u:] = pr.slack_weight
+    c = tpl.slack * pr.slack_weight
 
     G = tpl.G.copy()
     hv = np.empty(n_obs * h + 2 * h)
