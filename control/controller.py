@@ -221,32 +221,37 @@ class SkiStuntController:
         cfg, p = self.cfg, self.p
         lc = cfg.learning
         h = cfg.mpc.horizon
-        rate = (obs.steer - st.steering.steer_measured) / cfg.dt if lc.gp_steer_rate == "measured" else 0.0
+        # rows: the state, then the states ahead; columns [x, y, x_dot, y_dot, roll,
+        # roll_rate, steer, speed] (one block, so that the query's fields are its columns)
+        rows = np.empty((h, 8))
+        rows[0] = (obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, obs.steer, obs.speed)
         pred_s = st.safe_planner.predicted
         if pred_s is not None and h > 1:
-            ahead = pred_s[2:]  # (H - 1, 6): [x, y, x_dot, y_dot, roll, roll_rate]
-            if len(ahead) < h - 1:
-                ahead = np.vstack([ahead, np.repeat(pred_s[-1:], h - 1 - len(ahead), axis=0)])
-            ahead = ahead[: h - 1]
+            ahead = rows[1:, :6]  # (H - 1, 6): [x, y, x_dot, y_dot, roll, roll_rate]
+            n_pred = min(len(pred_s) - 2, h - 1)
+            ahead[:n_pred] = pred_s[2 : 2 + n_pred]
+            ahead[n_pred:] = pred_s[-1]  # a plan shorter than the horizon: its last state held
             v = np.maximum(np.hypot(ahead[:, 2], ahead[:, 3]), cfg.steering.min_speed)
-            u_yaw = np.append(st.safe_planner.plan[2:, 1], st.safe_planner.plan[-1, 1])[: h - 1]
-            steer = np.clip(
-                np.arctan(u_yaw * p.wheelbase * np.cos(ahead[:, 4] + p.phi_g) / v),
-                -cfg.steering.steer_max, cfg.steering.steer_max,
-            )  # fmt: skip
+            plan_yaw = st.safe_planner.plan[:, 1]
+            u_yaw = np.empty(h - 1)
+            n_plan = min(len(plan_yaw) - 2, h - 1)
+            u_yaw[:n_plan] = plan_yaw[2 : 2 + n_plan]
+            u_yaw[n_plan:] = plan_yaw[-1]
+            rows[1:, 6] = np.arctan(u_yaw * p.wheelbase * np.cos(ahead[:, 4] + p.phi_g) / v)
+            np.clip(rows[1:, 6], -cfg.steering.steer_max, cfg.steering.steer_max, out=rows[1:, 6])
+            rows[1:, 7] = v
         else:  # no plan yet: the state held over the horizon
-            ahead = np.tile([obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate], (h - 1, 1))
-            v = np.full(h - 1, obs.speed)
-            steer = np.full(h - 1, obs.steer)
-        steers = np.concatenate([[obs.steer], steer])
+            rows[1:] = rows[0]
+        steers = rows[:, 6]
         if lc.gp_steer_rate == "measured":  # each predicted state at its planned steer's rate
-            rates = np.concatenate([[rate], np.diff(steers) / cfg.dt])
+            rates = np.empty(h)
+            rates[0] = (obs.steer - st.steering.steer_measured) / cfg.dt
+            rates[1:] = np.diff(steers) / cfg.dt
         else:
             rates = np.zeros(h)
         q = ResidualQuery(
-            x_dot=np.concatenate([[obs.x_dot], ahead[:, 2]]), y_dot=np.concatenate([[obs.y_dot], ahead[:, 3]]),
-            roll=np.concatenate([[obs.roll], ahead[:, 4]]), roll_rate=np.concatenate([[obs.roll_rate], ahead[:, 5]]),
-            steer=steers, speed=np.concatenate([[obs.speed], v]), steer_rate=rates,
+            x_dot=rows[:, 2], y_dot=rows[:, 3], roll=rows[:, 4], roll_rate=rows[:, 5], steer=steers,
+            speed=rows[:, 7], steer_rate=rates,
         )  # fmt: skip
         pred = self.residual.predict_along(q)
         mean = pred.mean  # (H, 3)
@@ -256,7 +261,9 @@ class SkiStuntController:
         if lc.gp_planar:
             heading = np.arctan2(q.y_dot, q.x_dot)
             heading[0] = obs.yaw
-            normal = np.column_stack([-np.sin(heading), np.cos(heading)])
+            normal = np.empty((h, 2))
+            normal[:, 0] = -np.sin(heading)
+            normal[:, 1] = np.cos(heading)
             along[:, :2] = np.sum(mean[:, :2] * normal, axis=1)[:, None] * normal
         else:
             along[:, :2] = 0.0

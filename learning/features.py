@@ -108,7 +108,12 @@ class FeatureSet:
         n = vals[0].shape
         if len(n) != 1 or any(v.shape != n for v in vals):  # scalars or mixed: broadcast
             vals = [np.atleast_1d(v) for v in np.broadcast_arrays(*vals)]
-        return np.stack(vals, axis=1)
+        # column by column into one (N, dim) block: np.stack's own checks cost more than
+        # the copy for a query of a few points
+        out = np.empty((vals[0].shape[0], len(vals)))
+        for j, v in enumerate(vals):
+            out[:, j] = v
+        return out
 
     def vector(self, **values: float) -> np.ndarray:
         """One feature vector, shape ``(dim,)``, from keyword values (e.g. inside the MPC)."""

@@ -122,7 +122,8 @@ class GPResidual:
         lo, hi = self.trust_ratio
         prior = self._prior_var if output is None else self._prior_var[output]
         r = np.sqrt(np.maximum(variance, 0.0) / prior)
-        return np.clip((hi - r) / (hi - lo), 0.0, 1.0)
+        # clip to [0, 1] as maximum then minimum (np.clip's dispatch costs more than both)
+        return np.minimum(np.maximum((hi - r) / (hi - lo), 0.0), 1.0)
 
     def _features(self, q: ResidualQuery) -> np.ndarray:
         """The GP's features of the query: the function that builds the training rows."""
