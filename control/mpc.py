@@ -132,8 +132,10 @@ def closed_loop_rollout(
     dependence is left out of the Jacobians).
 
     The rollout is sequential, so each step runs on plain floats (a numpy call costs ~1 us
-    here, a float operation ~50 ns) and yields the state and the Jacobian entries that are
-    not constant; the (H, 6, 6) and (H, 6, 2) matrices are then filled for all steps at once.
+    here, a float operation ~50 ns), the Jacobians' entries included: every entry of A_k and
+    B_k is written as the base matrix's entry (I, dt at (x, x_dot) and (y, y_dot)) plus the
+    step's term, in the order the matrix form A_k = base + [h2; dt] da/ds + ... would add
+    them, and the lists become the (H+1, 6), (H, 6, 6), (H, 6, 2) arrays in one call each.
     Derivatives, with q = -v u_yaw / g and d/dx written x':
         roll_e' : d/dv = (-u_yaw / g) / (1 + q^2),  d/du_yaw = (-v / g) / (1 + q^2)
         roll_dd': [vx, vy] kp roll_e_v [c, s],  roll -kp,  w -kd,  u_yaw kp roll_e_uyaw
@@ -142,16 +144,21 @@ def closed_loop_rollout(
         [c, s]' : d c/d[vx, vy] = [vy^2, -vx vy] / v^3,  d s/d[vx, vy] = [-vx vy, vx^2] / v^3
         a'      = u_v [c, s]' + lat [-s, c]' + [-s, c] lat'  (+ [c, s] for u_v)
     and the step's Jacobians follow from pos+ = pos + dt vel + dt^2/2 a, vel+ = vel + dt a,
-    w+ = w + dt roll_dd, roll+ = roll + dt w+."""
+    w+ = w + dt roll_dd, roll+ = roll + dt w+:
+        A_k = I + dt E_pos,vel + [h2 a'_s; dt a'_s; .; dt roll_dd'_s] with row roll+ = row
+              roll + dt (row w+),   B_k = [h2 a'_u; dt a'_u; 0; dt roll_dd'_u] likewise."""
     g, kp, kd = model.gravity, model.kp, model.kd
     k1, k2, mu, re_off = model.k_gravity, model.k_steer, model.roll_mu, model.roll_e_offset
     h2 = 0.5 * dt * dt
     atan, cos, sin, tan, hypot = math.atan, math.cos, math.sin, math.tan, math.hypot
+    # the roll_dd row of A_k does not depend on the state in its roll and w entries
+    w5_r, w5_w = 0.0 + dt * -kp, 1.0 + dt * -kd  # A_k[5, 4], A_k[5, 5]
+    w4_r, w4_w = 1.0 + dt * w5_r, 0.0 + dt * w5_w  # A_k[4, 4], A_k[4, 5]
     x, y, vx, vy, r, w = s0.tolist()
-    # flat per step: the state after it (6), then d[ax, ay]/d[vx, vy, roll, w] (8),
-    # d roll_dd/d[vx, vy, roll, w] (4), d[ax, ay]/d[u_v, u_yaw] row-major (4),
-    # d roll_dd/d u_yaw, ax, ay (``_COEF``: 25 floats a step; one array at the end)
-    flat: list[float] = []
+    states: list[float] = [x, y, vx, vy, r, w]  # (H + 1) x 6
+    a_flat: list[float] = []  # H x 36, A_k row-major
+    b_flat: list[float] = []  # H x 12, B_k row-major
+    aux: list[float] = []  # H x 14: ax, ay, d[ax, ay]/d[vx, vy, roll, w] (8), d[ax, ay]/du (4)
     offsets = accel_offset.tolist()
     if accel_offset.shape[1] == 2:
         offsets = [(ox, oy, mu) for ox, oy in offsets]
@@ -175,62 +182,48 @@ def closed_loop_rollout(
         nx, ny = -sn, c  # left normal of the heading
         ax = uv * c + lat * nx + ox
         ay = uv * sn + lat * ny + oy
+        # d[ax, ay] / d[vx, vy, roll, w] and / d[u_v, u_yaw]
+        ax_vx = uv * dc_vx - lat * ds_vx + nx * dlat_vx
+        ax_vy = uv * dc_vy - lat * ds_vy + nx * dlat_vy
+        ax_r, ax_w = nx * dlat_r, nx * dlat_w
+        ay_vx = uv * ds_vx + lat * dc_vx + ny * dlat_vx
+        ay_vy = uv * ds_vy + lat * dc_vy + ny * dlat_vy
+        ay_r, ay_w = ny * dlat_r, ny * dlat_w
+        ax_uy, ay_uy = nx * dlat_uy, ny * dlat_uy
         w_next = w + dt * rdd
         x, y, vx_n, vy_n = x + dt * vx, y + dt * vy, vx + dt * ax, vy + dt * ay
         x, y = x + h2 * ax, y + h2 * ay
         r, w = r + dt * w_next, w_next
-        flat += (
-            x, y, vx_n, vy_n, r, w,
-            uv * dc_vx - lat * ds_vx + nx * dlat_vx,
-            uv * dc_vy - lat * ds_vy + nx * dlat_vy,
-            nx * dlat_r,
-            nx * dlat_w,
-            uv * ds_vx + lat * dc_vx + ny * dlat_vx,
-            uv * ds_vy + lat * dc_vy + ny * dlat_vy,
-            ny * dlat_r,
-            ny * dlat_w,
-            drdd_vx, drdd_vy, -kp, -kd,
-            c, nx * dlat_uy, sn, ny * dlat_uy,
-            drdd_uy, ax, ay,
-        )  # fmt: skip
         vx, vy = vx_n, vy_n
+        states += (x, y, vx, vy, r, w)
+        w5_vx, w5_vy = 0.0 + dt * drdd_vx, 0.0 + dt * drdd_vy  # A_k[5, 2:4]
+        b5 = dt * drdd_uy
+        a_flat += (
+            1.0, 0.0, dt + h2 * ax_vx, 0.0 + h2 * ax_vy, 0.0 + h2 * ax_r, 0.0 + h2 * ax_w,
+            0.0, 1.0, 0.0 + h2 * ay_vx, dt + h2 * ay_vy, 0.0 + h2 * ay_r, 0.0 + h2 * ay_w,
+            0.0, 0.0, 1.0 + dt * ax_vx, 0.0 + dt * ax_vy, 0.0 + dt * ax_r, 0.0 + dt * ax_w,
+            0.0, 0.0, 0.0 + dt * ay_vx, 1.0 + dt * ay_vy, 0.0 + dt * ay_r, 0.0 + dt * ay_w,
+            0.0, 0.0, 0.0 + dt * w5_vx, 0.0 + dt * w5_vy, w4_r, w4_w,
+            0.0, 0.0, w5_vx, w5_vy, w5_r, w5_w,
+        )  # fmt: skip
+        b_flat += (
+            h2 * c, h2 * ax_uy, h2 * sn, h2 * ay_uy,
+            dt * c, dt * ax_uy, dt * sn, dt * ay_uy,
+            0.0, dt * b5, 0.0, b5,
+        )  # fmt: skip
+        aux += (ax, ay, ax_vx, ax_vy, ax_r, ax_w, ay_vx, ay_vy, ay_r, ay_w, c, ax_uy, sn, ay_uy)
     h = u.shape[0]
-    cf = np.array(flat, dtype=float).reshape(h, _COEF)
-    states = np.empty((h + 1, STATE_DIM))
-    states[0] = s0
-    states[1:] = cf[:, :STATE_DIM]
-    d4 = cf[:, 6:14].reshape(h, 2, 4)  # d[ax, ay] / d[vx, vy, roll, w]
+    ax_f = np.array(aux, dtype=float).reshape(h, 14)
     da_ds = np.zeros((h, 2, STATE_DIM))  # a does not depend on the position
-    da_ds[:, :, 2:] = d4
-    da_du = cf[:, 18:22].reshape(h, 2, INPUT_DIM)
-    # A_k = I + dt (position from velocity) + the acceleration's and roll_dd's rows; adding
-    # the zero columns of da_ds would change no entry, so only columns 2: are written
-    a_mat = _step_matrix_base(h, dt).copy()
-    a_mat[:, 0:2, 2:] += h2 * d4
-    a_mat[:, 2:4, 2:] += dt * d4
-    a_mat[:, 5, 2:] += dt * cf[:, 14:18]
-    a_mat[:, 4] += dt * a_mat[:, 5]  # roll+ = roll + dt w+
-    b_mat = np.zeros((h, STATE_DIM, INPUT_DIM))
-    b_mat[:, 0:2] = h2 * da_du
-    b_mat[:, 2:4] = dt * da_du
-    b_mat[:, 5, 1] = dt * cf[:, 22]
-    b_mat[:, 4, 1] = dt * b_mat[:, 5, 1]
+    da_ds[:, :, 2:] = ax_f[:, 2:10].reshape(h, 2, 4)
     return ClosedLoopRollout(
-        s=states, a_mat=a_mat, b_mat=b_mat, accel=cf[:, 23:25], da_ds=da_ds, da_du=da_du
+        s=np.array(states, dtype=float).reshape(h + 1, STATE_DIM),
+        a_mat=np.array(a_flat, dtype=float).reshape(h, STATE_DIM, STATE_DIM),
+        b_mat=np.array(b_flat, dtype=float).reshape(h, STATE_DIM, INPUT_DIM),
+        accel=ax_f[:, :2],
+        da_ds=da_ds,
+        da_du=ax_f[:, 10:14].reshape(h, 2, INPUT_DIM),
     )
-
-
-_COEF = 25  # floats per step in ``closed_loop_rollout``'s flat list
-
-
-@lru_cache(maxsize=64)
-def _step_matrix_base(horizon: int, dt: float) -> np.ndarray:
-    """(H, 6, 6) read-only: the identity with dt at (x, x_dot) and (y, y_dot), the part of
-    every step's A_k that does not depend on the state (``closed_loop_rollout``)."""
-    base = np.repeat(np.eye(STATE_DIM)[None], horizon, axis=0)
-    base[:, 0, 2] = base[:, 1, 3] = dt
-    base.setflags(write=False)
-    return base
 
 
 def closed_loop_step(

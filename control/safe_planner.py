@@ -77,6 +77,13 @@ class SafePlanner:
             HocbfGains.paper(*b.paper_gamma) if b.cbf_gains == "paper" else HocbfGains.from_poles(*b.obstacle_poles)
         )
         self.solver = make_qp_solver(cfg.mpc.backend, mpc_shape(cfg.mpc.horizon, len(self.obstacles)))
+        # the cycle's constants: the weights and the roll loop's gravity and steer stiffness
+        self.w_state = np.array(cfg.mpc.w_state, dtype=float)
+        self.w_input = np.array(cfg.mpc.w_input, dtype=float)
+        for arr in (self.w_state, self.w_input):
+            arr.setflags(write=False)
+        self.k_gravity = params.mass * params.gravity * params.l_g / params.roll_inertia  # K1 [1/s^2]
+        self.k_steer = params.mass * params.l_g / params.roll_inertia  # K2 [1/m]
 
     def reset(self) -> SafePlannerState:
         return SafePlannerState(plan=np.zeros((self.cfg.mpc.horizon, 2)))
@@ -104,10 +111,12 @@ class SafePlanner:
         # BEM band: band.lo <= atan(-v u / g) <= band.hi
         u_lo, u_hi = -p.gravity * math.tan(band.hi) / speed, -p.gravity * math.tan(band.lo) / speed
         u_nom = g.u_nom
-        if st.have_plan:
-            u_bar = np.vstack([st.plan[1:], st.plan[-1:]])
+        if st.have_plan:  # the last plan shifted by a step, its last input held
+            u_bar = np.empty_like(st.plan)
             u_bar[:, 0] = u_nom[:, 0]
-            u_bar[:, 1] = np.clip(u_bar[:, 1], u_lo, u_hi)
+            u_bar[:-1, 1] = st.plan[1:, 1]
+            u_bar[-1, 1] = st.plan[-1, 1]
+            np.minimum(np.maximum(u_bar[:, 1], u_lo), u_hi, out=u_bar[:, 1])  # clip into the band
         else:
             u_bar = u_nom.copy()
         s0 = np.array([obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate])
@@ -115,8 +124,8 @@ class SafePlanner:
             s0[2:4] = speed * np.array([math.cos(obs.yaw), math.sin(obs.yaw)])
         gains = scheduled_gains(cfg.balance.kp, cfg.balance.kd, obs.speed, cfg.balance.gain_schedule_speed)
         roll_model = RollLoopModel(
-            kp=gains.kp, kd=gains.kd, k_gravity=p.mass * p.gravity * p.l_g / p.roll_inertia,
-            k_steer=p.mass * p.l_g / p.roll_inertia, gravity=p.gravity, roll_mu=float(residual[0, 2]),
+            kp=gains.kp, kd=gains.kd, k_gravity=self.k_gravity, k_steer=self.k_steer, gravity=p.gravity,
+            roll_mu=float(residual[0, 2]),
             roll_e_offset=roll_e_offset,
         )  # fmt: skip
         # The plan-rate limit is taken about the last plan's yaw rate clipped into this cycle's
@@ -133,7 +142,7 @@ class SafePlanner:
         problem = MpcProblem(
             dt=cfg.dt, s0=s0, u_bar=u_bar, u_nom=u_nom, ref=g.chi_d,
             accel_offset=residual, roll_model=roll_model, obstacles=mpc_obs,
-            gains=self.gains, w_state=np.array(mc.w_state), w_input=np.array(mc.w_input),
+            gains=self.gains, w_state=self.w_state, w_input=self.w_input,
             slack_weight=cfg.barriers.slack_weight, roll_band=(band.lo, band.hi),
             speed_band=mc.speed_band, brake_band=mc.brake_band + mc.emergency_brake_band, u_yaw_prev=u_yaw_prev,
             u_yaw_step_max=p.gravity * cfg.turns.plan_roll_rate_max * cfg.dt / speed,
