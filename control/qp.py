@@ -284,10 +284,13 @@ class _FastCheck:
             if type(arr) is not np.ndarray or arr.dtype != np.float64 or arr.shape != shp:
                 return False
         # A sum is finite iff every term is (overflow of a sum of finite values, |x| ~ 1e308,
-        # only sends the data to the slow path); one reduction per array.
+        # only sends the data to the slow path); one reduction per array. L and G with a
+        # declared pattern are tested by the pattern's dot product below instead: it reads
+        # every entry, and 0 * NaN = 0 * inf = NaN, so it is 0 only if every entry is finite.
         total = 0.0
-        for arr in arrays[:5]:
-            total += float(arr.sum())
+        for arr, off in zip(arrays[:5], (self.L_off, None, None, self.G_off, None), strict=True):
+            if off is None:
+                total += float(arr.sum())
         if not math.isfinite(total):
             return False
         for arr, on, off, inf in (
@@ -424,19 +427,28 @@ class QPResult:
             ``"almost_infeasible"``, ``"unbounded"``, ``"almost_unbounded"``, ``"max_iter"``,
             ``"max_time"``, ``"numerical_error"``, ``"insufficient_progress"``, ``"unsolved"``.
             (cvxpy reports Clarabel's iteration and time limits both as ``"max_iter"``.)
-        objective: ``||L z - l||^2 + c^T z`` evaluated at ``z`` [cost units], ``inf`` when there
-            is no primal point.
         solve_ms: wall time [ms] (see the backend classes for what is included).
         iterations: interior-point iterations (0 if unknown).
         backend: ``"clarabel"`` or ``"cvxpy"``.
+        data: the instance, when ``z`` is a primal point of it (else ``None``), for
+            :attr:`objective`.
     """
 
     z: np.ndarray
     status: str
-    objective: float
     solve_ms: float
     iterations: int
     backend: str
+    data: QPData | None = field(default=None, repr=False)
+
+    @cached_property
+    def objective(self) -> float:
+        """``||L z - l||^2 + c^T z`` at ``z`` [cost units], ``inf`` when there is no primal
+        point; evaluated on first read (the control loop never reads it)."""
+        d = self.data
+        if d is None:
+            return math.inf
+        return _objective(np.asarray(d.L, float), np.asarray(d.l, float), np.asarray(d.c, float), self.z)
 
     @property
     def ok(self) -> bool:
@@ -532,21 +544,18 @@ def _finish(
     """Build a NaN-free result; ``t0`` is the ``perf_counter`` at the start of the solve."""
     solve_ms = (time.perf_counter() - t0) * 1e3
     z = np.zeros(shape.n_var)
-    objective = math.inf
+    point_of: QPData | None = None
     if x is not None and status in _ITERATE_STATUSES:
         xa = np.asarray(x, dtype=float).ravel()
         if xa.shape == (shape.n_var,) and np.all(np.isfinite(xa)):
-            z = xa
-            objective = _objective(
-                np.asarray(data.L, float), np.asarray(data.l, float), np.asarray(data.c, float), z
-            )
+            z, point_of = xa, data
     return QPResult(
         z=z,
         status=status,
-        objective=objective,
         solve_ms=solve_ms,
         iterations=int(iterations),
         backend=backend,
+        data=point_of,
     )
 
 
