@@ -113,6 +113,8 @@ class SkiStuntController:
         self.safe_planner = SafePlanner(params, config, self.obstacles)
         self.balance = Balance(params, config, self.residual, self.guidance.two_wheel_turns)
         self.roll_gains = roll_barrier_gains(config)
+        # the diagnostics' obstacle barriers: each centre [m] and keep-out radius [m], once
+        self._obs_discs = tuple((np.array([o.x, o.y]), o.radius + o.buffer) for o in self.obstacles)
         self.obs_gains = self.safe_planner.gains
         self.state = self.reset(None)
 
@@ -181,12 +183,12 @@ class SkiStuntController:
             roll_target=float(b.roll_target),
             roll_target_rate=b.roll_target_rate,
             bem_iterations=b.bem_iterations,
-            h_obs=tuple(obstacle_barrier(pos, np.array([o.x, o.y]), o.radius + o.buffer) for o in self.obstacles),
+            h_obs=tuple(obstacle_barrier(pos, c, rho) for c, rho in self._obs_discs),
             h_roll=roll_barrier(obs.roll, self.band.hi, p.phi_g),
             h_roll_rate=roll_rate_barrier(obs.roll_rate, cfg.safety.roll_rate_max),
             psi_obs_min=float(lin.psi_bar.min()) if lin.psi_bar.size else math.inf,
-            slack=float(np.sum(sp.slacks)),
-            slack_max=float(np.max(sp.slacks)) if sp.slacks.size else 0.0,
+            slack=float(sp.slacks.sum()),
+            slack_max=float(sp.slacks.max()) if sp.slacks.size else 0.0,
             gp_mean=(float(mu[0]), float(mu[1]), float(mu[2])),
             gp_sigma=(float(sig[0]), float(sig[1]), float(sig[2])),
             margin_m=margin_m,

@@ -216,6 +216,10 @@ def shared_point_rows(points: np.ndarray, w: np.ndarray) -> np.ndarray:
     )
 
 
+_ONE_HOT = np.eye(3)  # row o: e_o, the selector of output o's column of shared_point_rows
+_ONE_HOT.setflags(write=False)
+
+
 def shared_point_kernels(
     rows: np.ndarray, w: np.ndarray, Zq: np.ndarray, outputs: tuple[int, ...] = (0, 1, 2)
 ) -> np.ndarray:
@@ -227,12 +231,12 @@ def shared_point_kernels(
     it is not clipped here (a pass as costly as the exp)."""
     n, d = Zq.shape
     k = len(outputs)
-    wo = w[list(outputs)]  # (k, d)
-    q = np.zeros((k, n, d + 4))
-    q[:, :, :d] = wo[:, None, :] * Zq[None, :, :]
+    sel = slice(None) if outputs == (0, 1, 2) else list(outputs)  # all three: views
+    wo = w[sel]  # (k, d)
+    q = np.empty((k, n, d + 4))
+    np.multiply(wo[:, None, :], Zq[None, :, :], out=q[:, :, :d])
     q[:, :, d] = -0.5 * ((Zq * Zq) @ wo.T).T
-    for i, o in enumerate(outputs):
-        q[i, :, d + 1 + o] = 1.0
+    q[:, :, d + 1 :] = _ONE_HOT[sel][:, None, :]  # e_o
     arg = q.reshape(k * n, d + 4) @ rows.T  # (k n, n_points)
     return np.exp(arg, out=arg).reshape(k, n, rows.shape[0])
 
