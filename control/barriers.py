@@ -178,9 +178,10 @@ def obstacle_hocbf_batch(
 
     Each (obstacle, step) pair is a few dozen float operations, so they run on plain
     floats (~50 ns an operation, against ~1 us a numpy call on arrays of a few elements),
-    with the scalar function's expressions in its order (the same floats, bit for bit; the
-    speed is numpy's hypot, as there); the results land in one (H, n, 9) array whose views
-    are the fields."""
+    with the scalar function's expressions in its order; the speeds come from one np.hypot
+    over the H velocities (math.hypot can differ from it in the last bit, and the MPC's
+    rows are to be the same floats whichever way they are computed). The results land in
+    one (H, n, 9) array whose views are the fields."""
     n, h = centers.shape[0], p.shape[0]
     k0, k1 = gains.k0, gains.k1
     two_k0, two_k1 = 2.0 * k0, 2.0 * k1
