@@ -143,22 +143,19 @@ class Guidance:
             Disc(o.x, o.y, o.radius + o.buffer + margin_m, coef, self.cfg.planner.clearance)
             for o in self.obstacles
         )
-        return discs + self._ramp_disc()
+        return discs + self._ramp_disc(coef)
 
-    def _ramp_disc(self) -> tuple[Disc, ...]:
-        """Past the lift the ramp is in the way like any obstacle (a truck on two wheels that
-        meets it stops dead and rolls): the disc round its footprint, half its diagonal plus
-        the body's reach, with the planner's clearance. The approach to it is the straight
-        ramp path, not a plan, so the disc only shapes the plans from the handover on; no
-        barrier holds the truck off it, so it does not grow with the speed."""
-        r = self.ramp
-        if r is None:
+    def _ramp_disc(self, coef: float) -> tuple[Disc, ...]:
+        """Past the lift the ramp is in the way like any obstacle (``Ramp.keep_out``, grown by
+        the body's reach). The approach to it is the straight ramp path, not a plan, so the
+        disc only shapes the plans from the handover on; the safe planner's barrier holds the
+        truck off it from the first cycle the truck is clear of it, so the disc grows with the
+        passing speed as an obstacle's does."""
+        if self.ramp is None:
             return ()
-        c, s = math.cos(r.yaw), math.sin(r.yaw)
-        cx = r.x - s * r.lateral_offset + c * r.length / 2
-        cy = r.y + c * r.lateral_offset + s * r.length / 2
-        radius = math.hypot(r.length / 2, r.width / 2) + self.cfg.barriers.footprint_radius
-        return (Disc(cx, cy, radius, 0.0, self.cfg.planner.clearance),)
+        k = self.ramp.keep_out()
+        radius = k.radius + self.cfg.barriers.footprint_radius
+        return (Disc(k.x, k.y, radius, coef, self.cfg.planner.clearance),)
 
     # ------------------------------------------------------------------ state
     def reset(self, state: TruckState | None, ref: Reference | None = None) -> GuidanceState:

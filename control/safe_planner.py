@@ -4,7 +4,11 @@ and departs from it only where an obstacle barrier requires (``control.mpc`` bui
 previous plan shifted by one step).
 
 The barriers see every obstacle grown by the body's reach (``footprint_radius``) and by the
-GP's uncertainty margin (DESIGN 2 item 8). The planned u_v may fall up to ``brake_band``
+GP's uncertainty margin (DESIGN 2 item 8). A ramp initiation's ramp (``Ramp.keep_out``) is
+one more obstacle from the first cycle on two wheels that the truck is clear of it: until
+then the truck is on it or has just left it (inside its disc, where no barrier can hold),
+and once its barrier holds it holds for good (forward invariance). Its row joins the QP then,
+a second solver built for the one more obstacle. The planned u_v may fall up to ``brake_band``
 below the speed loop's, and ``emergency_brake_band`` further where the barriers' certificate
 needs it; that braking is applied to the speed command (v_cmd + (u_v - u_v,nom) /
 speed_gain), within the braking limit (raised by the emergency band when it is used), so a
@@ -31,7 +35,7 @@ from control.mpc import (
     mpc_shape,
 )
 from control.params import TruckParams
-from control.qp import SOLUTION_STATUSES, make_qp_solver
+from control.qp import SOLUTION_STATUSES, QPSolver, make_qp_solver
 from control.roll_law import scheduled_gains
 from control.types import Obstacle, TruckState
 
@@ -46,6 +50,7 @@ class SafePlannerState:
     have_plan: bool = False
     speed_cmd: float | None = None
     predicted: np.ndarray | None = None
+    ramp_armed: bool = False  # the ramp's barrier row is in the QP
 
 
 @dataclass(frozen=True)
@@ -68,11 +73,17 @@ class SafePlan:
 class SafePlanner:
     """Build once per scenario (the QP's shape is fixed by the horizon and obstacle count)."""
 
-    def __init__(self, params: TruckParams, cfg: ControllerConfig, obstacles: tuple[Obstacle, ...]) -> None:
+    def __init__(
+        self, params: TruckParams, cfg: ControllerConfig, obstacles: tuple[Obstacle, ...],
+        ramp: Obstacle | None = None,
+    ) -> None:  # fmt: skip
+        """``obstacles`` and ``ramp`` (the ramp's keep-out disc) grown by the body's reach."""
         self.p = params
         self.cfg = cfg
         b = cfg.barriers
         self.obstacles = obstacles if b.use_cbf else ()
+        self.ramp = ramp if b.use_cbf else None
+        self._ramp_solver: QPSolver | None = None
         self.gains = (
             HocbfGains.paper(*b.paper_gamma) if b.cbf_gains == "paper" else HocbfGains.from_poles(*b.obstacle_poles)
         )
@@ -87,6 +98,26 @@ class SafePlanner:
 
     def reset(self) -> SafePlannerState:
         return SafePlannerState(plan=np.zeros((self.cfg.mpc.horizon, 2)))
+
+    def _ramp_clear(self, st: SafePlannerState, obs: TruckState, phase: str, margin_m: float) -> bool:
+        """Is the ramp's row in this cycle's QP: armed before, or on two wheels now and outside
+        its keep-out disc (h > 0)?"""
+        if self.ramp is None:
+            return False
+        if st.ramp_armed:
+            return True
+        r = self.ramp
+        rho = r.radius + r.buffer + margin_m
+        return phase == "balance" and (obs.x - r.x) ** 2 + (obs.y - r.y) ** 2 > rho * rho
+
+    def _solver(self, with_ramp: bool) -> QPSolver:
+        """The QP solver for the obstacles, and the ramp's row when it is armed."""
+        if not with_ramp:
+            return self.solver
+        if self._ramp_solver is None:
+            shape = mpc_shape(self.cfg.mpc.horizon, len(self.obstacles) + 1)
+            self._ramp_solver = make_qp_solver(self.cfg.mpc.backend, shape)
+        return self._ramp_solver
 
     def step(
         self,
@@ -136,8 +167,10 @@ class SafePlanner:
         if g.phase != "balance":  # four wheels: no roll loop; the truck turns at the planned rate
             s0[4], s0[5] = math.atan(-speed * u_yaw_last / p.gravity), 0.0
             roll_model = kinematic_turn_model(p.gravity)
+        ramp_armed = self._ramp_clear(st, obs, g.phase, margin_m)
+        barrier_obstacles = self.obstacles + ((self.ramp,) if ramp_armed and self.ramp is not None else ())
         mpc_obs = tuple(
-            MpcObstacle(o.x, o.y, o.radius + o.buffer + margin_m, h_margin) for o in self.obstacles
+            MpcObstacle(o.x, o.y, o.radius + o.buffer + margin_m, h_margin) for o in barrier_obstacles
         )
         problem = MpcProblem(
             dt=cfg.dt, s0=s0, u_bar=u_bar, u_nom=u_nom, ref=g.chi_d,
@@ -148,7 +181,7 @@ class SafePlanner:
             u_yaw_step_max=p.gravity * cfg.turns.plan_roll_rate_max * cfg.dt / speed,
         )  # fmt: skip
         data, lin = build_mpc_qp(problem)
-        result = self.solver.solve(data)
+        result = self._solver(ramp_armed).solve(data)
         n_u = 2 * h
         solved = result.status in SOLUTION_STATUSES
         if solved:
@@ -156,10 +189,10 @@ class SafePlanner:
             slacks = result.z[n_u:]
         else:  # keep the shifted previous plan; the roll filter still guards the roll
             plan = u_bar
-            slacks = np.zeros(len(self.obstacles) * h)
+            slacks = np.zeros(len(barrier_obstacles) * h)
         speed_cmd = g.speed_cmd
         if mc.brake_band + mc.emergency_brake_band > 0 and solved:
-            n_rows = len(self.obstacles) * h
+            n_rows = len(barrier_obstacles) * h
             # Braking is graded by need. Within brake_band it is the MPC's to choose; past it,
             # and below the two-wheel speeds (the truck drops onto four wheels: safe, but the
             # stunt is lost), only where the barriers' certificate needs it (a turn the band
@@ -186,6 +219,7 @@ class SafePlanner:
         new_state = SafePlannerState(
             plan=plan.copy() if solved else st.plan, have_plan=st.have_plan or solved, speed_cmd=speed_cmd,
             predicted=lin.s_bar,  # the rollout of the plan kept, solved or not
+            ramp_armed=ramp_armed,
         )  # fmt: skip
         return out, new_state
 

@@ -97,6 +97,15 @@ class Ramp:
     height: float
     lateral_offset: float = 0.0
 
+    def keep_out(self) -> Obstacle:
+        """The disc round the ramp's footprint (centre, half its diagonal) as an obstacle:
+        past the lift the ramp is in the way like any other (a truck on two wheels that
+        meets it stops dead and rolls over)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        cx = self.x - s * self.lateral_offset + c * self.length / 2
+        cy = self.y + c * self.lateral_offset + s * self.length / 2
+        return Obstacle(cx, cy, math.hypot(self.length / 2, self.width / 2))
+
 
 @dataclass(frozen=True)
 class RollBand:

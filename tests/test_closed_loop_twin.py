@@ -47,6 +47,16 @@ def test_twin_scenario_succeeds_on_two_wheels(_run, name: str, seed: int) -> Non
     assert up[first:].all()
     for ob in spec.obstacles:
         assert (np.hypot(tr["x"] - ob.x, tr["y"] - ob.y) - ob.radius).min() > 0
+    # past the lift the ramp is an obstacle: once C2 is clear of its footprint's disc on two
+    # wheels, it never comes back over it
+    from scenarios.spec import ramp
+
+    r = ramp(spec)
+    if r is not None:
+        k = r.keep_out()
+        d = np.hypot(tr["x"] - k.x, tr["y"] - k.y)
+        clear = np.flatnonzero(up & (d > k.radius))
+        assert clear.size and d[clear[0] :].min() > k.radius
 
 
 def test_twin_gp_does_not_close_a_loop_through_the_steering(_run) -> None:

@@ -77,4 +77,36 @@ def test_the_ramp_is_a_keep_out_disc_for_the_plans() -> None:
         for across in (-ramp.width / 2, ramp.width / 2):
             cx, cy = foot_x + c * along - s * across, foot_y + s * along + c * across
             assert math.hypot(cx - d.x, cy - d.y) <= d.r - reach + 1e-9
-    assert float(d.radius(3.0)) == pytest.approx(d.r + cfg.planner.clearance)
+    # a barrier holds the truck off it as off an obstacle, so it is planned round like one
+    from control.types import Obstacle
+
+    k = ramp.keep_out()
+    like = Guidance(P, cfg, TWIN_BAND, (Obstacle(k.x, k.y, k.radius + reach),)).discs[0]
+    for v in (1.0, 3.0):
+        assert float(d.radius(v)) == pytest.approx(float(like.radius(v)))
+
+
+def test_the_ramp_barrier_arms_on_two_wheels_once_the_truck_is_clear_of_it() -> None:
+    """The ramp's keep-out disc joins the barriers only when its barrier can hold: on two
+    wheels with C2 outside the disc; once armed it stays armed, and a planner without a ramp
+    never arms one."""
+    from control.safe_planner import SafePlanner
+    from control.types import Obstacle
+
+    keep_out = Obstacle(2.0, 0.0, 0.5, buffer=0.3)
+    sp = SafePlanner(P, CFG, (), keep_out)
+    st = sp.reset()
+
+    def at(x: float) -> TruckState:
+        return TruckState(0.0, x, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0)
+
+    assert not sp._ramp_clear(st, at(2.5), "balance", 0.0)  # on it
+    assert not sp._ramp_clear(st, at(3.0), "initiate", 0.0)  # clear, not yet on two wheels
+    assert sp._ramp_clear(st, at(3.0), "balance", 0.0)
+    assert not sp._ramp_clear(st, at(3.0), "balance", 0.5)  # the sigma margin grows the disc
+    armed = st.__class__(plan=st.plan, ramp_armed=True)
+    assert sp._ramp_clear(armed, at(2.5), "balance", 0.0)
+    assert not SafePlanner(P, CFG, ())._ramp_clear(armed, at(9.0), "balance", 0.0)
+    assert not SafePlanner(P, CFG.with_fields("barriers", use_cbf=False), (), keep_out)._ramp_clear(
+        st, at(9.0), "balance", 0.0
+    )
