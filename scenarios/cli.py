@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from scenarios.recording import has_display
+from scenarios.registry import BUILTIN
 from scenarios.spec import MAX_HORIZON, ScenarioError, ScenarioSpec, load_scenario
 
 PROG = "skistunt"
@@ -413,10 +414,12 @@ def parse_speeds(text: str | None, flag: str = "--speeds") -> list[float] | None
 def _scenes(args: argparse.Namespace) -> tuple[list[tuple[str, ScenarioSpec]], bool, str]:
     """(label, spec) of every scene of the sweep, whether it is a folder, and its name."""
     folder = Path(args.scenario)
-    if not folder.is_dir():
+    files = sorted(folder.glob("*.toml")) if folder.is_dir() else []
+    # a built-in's name is the built-in, also where a folder of that name holds no scenes (the
+    # results of an earlier `skistunt sweep twin-ramp --out twin-ramp`, say)
+    if not folder.is_dir() or (not files and args.scenario in BUILTIN):
         spec = _load(args.scenario, args)
         return [(spec.name, spec)], False, spec.name
-    files = sorted(folder.glob("*.toml"))
     if not files:
         raise UsageError(f"{folder}: no .toml scenario files in this folder")
     return [(f.stem, _load(f, args)) for f in files], True, folder.resolve().name

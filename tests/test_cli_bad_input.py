@@ -77,6 +77,17 @@ def test_bad_folders(tmp_path: Path, fake_runner, capsys) -> None:
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
+def test_a_builtin_name_is_the_builtin_beside_a_results_folder_of_that_name(
+    tmp_path: Path, fake_runner, monkeypatch
+) -> None:
+    """`skistunt sweep paper-a --out paper-a` twice: the second call finds a folder named
+    paper-a (the first call's results, no scenes in it) and still sweeps the built-in."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper-a").mkdir()
+    assert main(["sweep", "paper-a", "--seeds", "1", "--out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert [spec.name for spec, _ in fake_runner.calls] == ["paper-a"]
+
+
 def test_cluster_without_distributed_is_one_line(monkeypatch, capsys, fake_runner) -> None:
     monkeypatch.setitem(sys.modules, "distributed", None)  # import fails as if not installed
     assert main(["sweep", "paper-a", "--cluster", "local"]) == 2
