@@ -2,7 +2,7 @@
 not the truck the nominal model describes.
 
     python -m scenarios.mismatch --out DIR [--scene twin-obstacle] [--seeds 10] [--seed 1]
-                                 [--jobs 2] [--only NAME,...] [--gp FILE] [--quiet]
+                                 [--jobs 2] [--only NAME,...] [--gp FILE] [--duration S] [--quiet]
 
 Each mismatch (``MISMATCHES``: mass, CoM height, balance-angle calibration, tyre friction,
 servo delay) is a twin key of the scenario files set to each of its levels, on top of the
@@ -14,6 +14,11 @@ and ``mismatch.json`` tabulate per level and controller: success, the roll-track
 two wheels (``summary.json`` ``roll_tracking_rms_deg``, mean over runs), h_min (the geometric
 ``min_h_geometric``, worst over runs), the runs that used barrier slack, and the runs past the
 roll-rate bound. The nominal twin (no mismatch) is the first row.
+
+``--duration S`` runs every case for S seconds instead of the scene's own duration. A mismatch
+that moves the balance angle (a phi_G error, a CoM height) narrows the band the truck may
+lean in, so it turns slower, and a run the scene's duration cuts short counts as a failure
+although nothing unsafe happened: the two durations tell a slower truck from a failed one.
 """
 
 from __future__ import annotations
@@ -106,14 +111,15 @@ def cell_stats(rows: list[dict[str, str]], roll_rate_max_deg_s: float) -> dict[s
 
 
 def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set[str] | None,
-              quiet: bool, gp: str | None = None) -> dict[str, Any]:  # fmt: skip
-    """Run every sweep (skipping finished cases) and return the table (``mismatch.json``)."""
+              quiet: bool, gp: str | None = None, duration_s: float | None = None) -> dict[str, Any]:  # fmt: skip
+    """Run every sweep (skipping finished cases) and return the table (``mismatch.json``);
+    ``duration_s``: every run's duration [s] (None: the scene's)."""
     from control.config import ControllerConfig
     from scenarios.cli import main as cli
 
     rate_max = math.degrees(ControllerConfig().safety.roll_rate_max)
     table: dict[str, Any] = {"scene": scene, "seeds": seeds, "seed": seed, "gp": gp or "default",
-                             "roll_rate_max_deg_s": rate_max, "rows": []}  # fmt: skip
+                             "duration_s": duration_s, "roll_rate_max_deg_s": rate_max, "rows": []}  # fmt: skip
     for mm in MISMATCHES:
         if only is not None and mm.name not in only:
             continue
@@ -125,6 +131,8 @@ def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set
                     "--no-plots", "--quiet", "--resume", "--out", str(folder), *c.argv()]  # fmt: skip
             if gp is not None and c.gp:
                 argv += ["--gp", gp]
+            if duration_s is not None:
+                argv += ["--set", f"duration_s={duration_s:g}"]
             if not quiet:
                 print(f"{mm.name} / {c.label}: skistunt {' '.join(argv)}", file=sys.stderr, flush=True)
             code = cli(argv)
@@ -146,7 +154,8 @@ def _fmt(v: Any, spec: str = ".2f") -> str:
 
 def table_markdown(table: dict[str, Any]) -> str:
     """Two tables (with, without the integral terms), GP beside no GP."""
-    lines = [f"# Mismatch sweeps: {table['scene']}, {table['seeds']} seeds from {table['seed']}", ""]
+    runs_for = "the scene's duration" if table.get("duration_s") is None else f"{table['duration_s']:g} s"
+    lines = [f"# Mismatch sweeps: {table['scene']}, {table['seeds']} seeds from {table['seed']}, {runs_for}", ""]
     lines.append(
         "success; roll-tracking rms [deg] (mean over runs); h_min worst [m^2]; runs with "
         f"slack; runs past {table['roll_rate_max_deg_s']:.0f} deg/s. Command: "
@@ -179,6 +188,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--only", default=None, help="comma-separated mismatch names")
     ap.add_argument("--gp", default=None, help="the GP file of the GP rows (default: the plant's)")
+    ap.add_argument("--duration", type=float, default=None, metavar="S",
+                    help="every run's duration [s] (default: the scene's)")  # fmt: skip
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     names = {m.name for m in MISMATCHES}
@@ -187,9 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--only: unknown {sorted(only - names)}; known: {', '.join(sorted(names))}")
     if args.seeds < 1 or args.jobs < 1:
         ap.error("--seeds and --jobs must be >= 1")
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        ap.error(f"--duration must be a finite number of seconds > 0, got {args.duration:g}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp)
+    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp, args.duration)
     table["mismatches"] = [asdict(m) for m in MISMATCHES]
     atomic_write_text(out / "mismatch.json", json.dumps(table, indent=2) + "\n")
     md = table_markdown(table)
