@@ -97,6 +97,9 @@ class Balance:
         self.cfg = cfg
         self.residual = residual
         self.turns = turns
+        # the share of a set-point change the servo makes within one period, 1 - exp(-dt / tau)
+        tau = cfg.steering.servo_time_constant
+        self.servo_beta = 1.0 - math.exp(-cfg.dt / tau) if tau > 0 else 1.0
 
     def step(
         self,
@@ -155,15 +158,16 @@ class Balance:
             # the steer the law asks for, a fixed point u = law(mu(steer(u))).
             if cfg.learning.gp_in_roll_law and not isinstance(self.residual, ZeroResidual):
                 if cfg.learning.gp_steer_rate == "input_gain":
-                    mu, dg = self._steer_rate_term(obs, u, steer_of, steer_cmd_prev)
                     g = roll_gain(p, obs.roll, max(obs.speed, cfg.steering.min_speed))
+                    mu, dg = self._steer_rate_term(obs, u, steer_of, steer_cmd_prev, g)
                     u = g * self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st) / (g + dg)
-                for _ in range(cfg.learning.gp_input_iterations if cfg.learning.gp_steer_rate != "input_gain" else 0):
-                    stv = steer_of(u)
-                    rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
-                    q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
-                    mu = float(self.residual.predict_roll(q)[0][0])
-                    u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
+                else:
+                    for _ in range(cfg.learning.gp_input_iterations):
+                        stv = steer_of(u)
+                        rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
+                        q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
+                        mu = float(self.residual.predict_roll(q)[0][0])
+                        u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
         elif phase == "initiate":
             u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
         else:
@@ -174,14 +178,15 @@ class Balance:
 
     # ------------------------------------------------------------------ pieces
     def _steer_rate_term(
-        self, obs: TruckState, u0: float, steer_of: Callable[[float], float], steer_cmd_prev: float
+        self, obs: TruckState, u0: float, steer_of: Callable[[float], float], steer_cmd_prev: float, g: float
     ) -> tuple[float, float]:
-        """(r [rad/s^2], dg [rad/s^2 per rad/s]) of the steer-rate term (module docstring),
-        linearised about the quasi-steady law's yaw rate ``u0``: one GP query of two rows, at
+        """(r [rad/s^2], dg [rad/s^2 per rad/s]) of the steer-rate term (module docstring) for
+        the input gain ``g`` = g_roll, linearised about the quasi-steady law's yaw rate
+        ``u0``: one GP query of two rows, at
         steer rate 0 and ``STEER_RATE_STEP``, both at the observed steer (where the
         quasi-steady law asks). A saturated steer (kappa = 0) keeps only the rate the
         set-point change already made."""
-        cfg, p = self.cfg, self.p
+        cfg = self.cfg
         delta0 = steer_of(u0)
         kappa = (steer_of(u0 + YAW_RATE_STEP) - delta0) / YAW_RATE_STEP
         q = ResidualQuery(
@@ -190,15 +195,9 @@ class Balance:
         )  # fmt: skip
         mean = self.residual.predict_roll(q)[0]
         mu0 = float(mean[0])
-        per_rate = float(mean[1] - mean[0]) / STEER_RATE_STEP * self._servo_beta() / cfg.dt
-        g = roll_gain(p, obs.roll, max(obs.speed, cfg.steering.min_speed))
+        per_rate = float(mean[1] - mean[0]) / STEER_RATE_STEP * self.servo_beta / cfg.dt
         dg = max(per_rate * kappa, -0.5 * g)
         return mu0 - dg * u0 + per_rate * (delta0 - steer_cmd_prev), dg
-
-    def _servo_beta(self) -> float:
-        """The share of a set-point change the servo makes within one period, 1 - exp(-dt / tau)."""
-        tau = self.cfg.steering.servo_time_constant
-        return 1.0 - math.exp(-self.cfg.dt / tau) if tau > 0 else 1.0
 
     def _law(self, obs: TruckState, roll_e: float, roll_e_dot: float, roll_e_dd: float,
              gains: RollLawGains, mu: float, st: BalanceState) -> float:  # fmt: skip

@@ -87,8 +87,8 @@ class SkiStuntController:
 
     ``band``: the roll band to plan and filter in (default: the config's safety band);
     ``obstacles`` are grown by ``barriers.footprint_radius``; ``ramp`` is where a ramp
-    initiation's ramp lies (an obstacle too, once the truck is clear of it); ``lift``: the plant's characterised sharp-turn lift (default: the
-    nominal model's)."""
+    initiation's ramp lies (an obstacle too, once the truck is clear of it); ``lift``: the
+    plant's characterised sharp-turn lift (default: the nominal model's)."""
 
     def __init__(
         self,
@@ -110,8 +110,7 @@ class SkiStuntController:
         use_gp = residual is not None and config.learning.use_gp
         self.residual: ResidualModel = residual if use_gp else ZeroResidual()  # type: ignore[assignment]
         self.guidance = Guidance(params, config, self.band, self.obstacles, ramp, self.residual, lift)
-        ramp_keep_out = replace(ramp.keep_out(), buffer=fp) if ramp is not None else None
-        self.safe_planner = SafePlanner(params, config, self.obstacles, ramp_keep_out)
+        self.safe_planner = SafePlanner(params, config, self.obstacles, self.guidance.ramp_obstacle)
         self.balance = Balance(params, config, self.residual, self.guidance.two_wheel_turns)
         self.roll_gains = roll_barrier_gains(config)
         # the diagnostics' obstacle barriers: each centre [m] and keep-out radius [m], once

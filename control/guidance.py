@@ -108,6 +108,10 @@ class Guidance:
         self.band = band
         self.obstacles = obstacles  # grown by the body's reach already
         self.ramp = ramp
+        # past the lift the ramp is an obstacle like the others (``Ramp.keep_out``, grown by the
+        # body's reach); the safe planner holds the truck off it with the same disc
+        fp = cfg.barriers.footprint_radius
+        self.ramp_obstacle = replace(ramp.keep_out(), buffer=fp) if ramp is not None else None
         self.residual: ResidualModel = residual or ZeroResidual()
         ini = cfg.initiation
         self.lift_entry_speed = lift_speed(params, ini.steer, ini.lift_speed_margin)
@@ -139,23 +143,13 @@ class Guidance:
         leaves the barrier inactive. Without barriers: rho and the clearance only."""
         b = self.cfg.barriers
         coef = barrier_speed_coefficient(self.safe_gains.k0, self.safe_gains.k1) if b.use_cbf else 0.0
-        discs = tuple(
+        # the ramp's disc too: the approach to the ramp is its straight path, not a plan, so
+        # it only shapes the plans from the handover on
+        ramp = () if self.ramp_obstacle is None else (self.ramp_obstacle,)
+        return tuple(
             Disc(o.x, o.y, o.radius + o.buffer + margin_m, coef, self.cfg.planner.clearance)
-            for o in self.obstacles
+            for o in self.obstacles + ramp
         )
-        return discs + self._ramp_disc(coef)
-
-    def _ramp_disc(self, coef: float) -> tuple[Disc, ...]:
-        """Past the lift the ramp is in the way like any obstacle (``Ramp.keep_out``, grown by
-        the body's reach). The approach to it is the straight ramp path, not a plan, so the
-        disc only shapes the plans from the handover on; the safe planner's barrier holds the
-        truck off it from the first cycle the truck is clear of it, so the disc grows with the
-        passing speed as an obstacle's does."""
-        if self.ramp is None:
-            return ()
-        k = self.ramp.keep_out()
-        radius = k.radius + self.cfg.barriers.footprint_radius
-        return (Disc(k.x, k.y, radius, coef, self.cfg.planner.clearance),)
 
     # ------------------------------------------------------------------ state
     def reset(self, state: TruckState | None, ref: Reference | None = None) -> GuidanceState:
