@@ -220,8 +220,9 @@ def summarize(
         the balance phase (after an initiation's handover). max_abs_curvature [1/m]
         (|yaw_rate / speed|, speed >= 0.1 m/s): over the two-wheel phase.
         roll_max_exceeded: max_roll_deg > roll_max_deg + 0.5. roll_tracking_rms_deg: rms of
-        the true roll against the BEM target over those rows from ROLL_TRACKING_SETTLE_S
-        after the first of them (:func:`roll_tracking_rms_deg`).
+        the observed roll (the controller's frame, in which the BEM target is computed; the
+        true roll for a trajectory without that column) against the BEM target over those
+        rows from ROLL_TRACKING_SETTLE_S after the first of them (:func:`roll_tracking_rms_deg`).
     max_roll_rate_deg_s: max |roll_rate| over the whole run; max_abs_steer_deg.
     two_wheel_s, training_wheel_s, sim_s [s]; first_two_wheel_s: first two-wheel row time.
     cycle_ms_median, cycle_ms_p95 [ms]; wall_s [s]; n_cycles.
@@ -305,7 +306,13 @@ def summarize(
         r2 = np.degrees(roll.astype(float)[up])
         max_abs_roll = _fmax(np.abs(r2))
         max_roll = _fmax(r2)
-    roll_tracking = roll_tracking_rms_deg(t, roll, _col(trajectory, "roll_target"), up)
+    # the target is computed in the controller's frame, from the observed roll: a plant whose
+    # observation is offset from the truth (a phi_G calibration error) would otherwise show
+    # that constant, which no controller can see, as tracking error
+    roll_seen = _col(trajectory, "roll_observed")
+    roll_tracking = roll_tracking_rms_deg(
+        t, roll_seen if roll_seen is not None else roll, _col(trajectory, "roll_target"), up
+    )
     yaw_rate, speed = _col(trajectory, "yaw_rate"), _col(trajectory, "speed")
     max_curv = None
     if yaw_rate is not None and speed is not None:

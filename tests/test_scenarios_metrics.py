@@ -213,3 +213,21 @@ def test_roll_tracking_counts_the_balanced_rows_after_the_settling_time() -> Non
     assert roll_tracking_rms_deg(t, roll, target, up) == pytest.approx(2.0)
     assert roll_tracking_rms_deg(t, roll, target, np.zeros_like(up)) is None
     assert roll_tracking_rms_deg(t, roll, None, up) is None
+
+
+def test_roll_tracking_is_measured_in_the_frame_of_the_target() -> None:
+    """An observation offset from the true roll (a phi_G calibration error) is no tracking
+    error: the target is computed from the observed roll."""
+    spec = side_obstacle()
+    n = 401
+    t = np.arange(n) * DT
+    target = 0.03 * np.sin(t)
+    offset = np.radians(2.0)
+    tr = straight(spec, 10.0, 0.0, n=n, phase_balance=np.ones(n, bool), roll_target=target)
+    tr["roll"] = target + offset  # true roll = observed + the calibration error
+    tr["roll_observed"] = target.copy()
+    assert run_summary(spec, tr)["roll_tracking_rms_deg"] == pytest.approx(0.0, abs=1e-9)
+    tr["roll_observed"] = target + np.radians(0.5)
+    assert run_summary(spec, tr)["roll_tracking_rms_deg"] == pytest.approx(0.5)
+    del tr["roll_observed"]  # an older trajectory: the true roll
+    assert run_summary(spec, tr)["roll_tracking_rms_deg"] == pytest.approx(2.0)
