@@ -409,6 +409,14 @@ def summarize(
 ROLL_TRACKING_SETTLE_S = 3.0
 
 
+def roll_tracking_rows(t: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """The rows roll tracking is measured on: those of ``up`` (two wheels, balance phase) from
+    ``ROLL_TRACKING_SETTLE_S`` after the first of them (all False if there is none)."""
+    if not up.any():
+        return np.zeros_like(up, dtype=bool)
+    return up & (t >= t[np.argmax(up)] + ROLL_TRACKING_SETTLE_S)
+
+
 def roll_tracking_rms_deg(
     t: np.ndarray, roll: np.ndarray | None, target: np.ndarray | None, up: np.ndarray
 ) -> float | None:
@@ -418,7 +426,7 @@ def roll_tracking_rms_deg(
     None without the columns or such rows."""
     if roll is None or target is None or not up.any():
         return None
-    sel = up & (t >= t[np.argmax(up)] + ROLL_TRACKING_SETTLE_S)
+    sel = roll_tracking_rows(t, up)
     err = (roll.astype(float) - target.astype(float))[sel]
     err = err[np.isfinite(err)]
     return float(np.degrees(np.sqrt(np.mean(err**2)))) if err.size else None
