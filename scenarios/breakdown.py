@@ -14,7 +14,6 @@ The initiation's share is what the whole ratio has beyond the after-handover one
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import statistics
@@ -23,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from scenarios import results
-from scenarios.spec import ScenarioError, load_scenario
+from scenarios.folder_tool import folder_tool_main
+from scenarios.spec import load_scenario
 
 
 def run_breakdown(run_dir: Path) -> tuple[str, str, float, float, float] | None:
@@ -66,27 +66,16 @@ def breakdown(sweep_dir: Path) -> list[dict[str, Any]]:
     ]
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m scenarios.breakdown", description=__doc__.split("\n")[0])
-    ap.add_argument("sweep_dir", type=Path)
-    ap.add_argument("--json", action="store_true", help="last line: the rows as one JSON list")
-    args = ap.parse_args(argv)
-    if not args.sweep_dir.is_dir():
-        print(f"breakdown: error: {args.sweep_dir}: no such folder", file=sys.stderr)
-        return 2
-    try:
-        rows = breakdown(args.sweep_dir)
-    except (OSError, ValueError, KeyError, ScenarioError) as exc:
-        print(f"breakdown: error: {args.sweep_dir}: {exc}".splitlines()[0], file=sys.stderr)
-        return 2
+def print_breakdown(rows: list[dict[str, Any]]) -> None:
     print("| initiation | goal at handover | runs | arrival ratio median | handover [s] median | after-handover ratio median |")
     print("|---|---|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['initiation']} | {r['goal_side']} | {r['runs']} | {r['arrival_ratio_median']:.2f} | "
               f"{r['handover_s_median']:.2f} | {r['after_handover_ratio_median']:.2f} |")  # fmt: skip
-    if args.json:
-        print(json.dumps(rows))
-    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return folder_tool_main("breakdown", __doc__ or "", argv, breakdown, print_breakdown)
 
 
 if __name__ == "__main__":

@@ -21,8 +21,6 @@ them and in the others.
 
 from __future__ import annotations
 
-import argparse
-import json
 import re
 import sys
 from pathlib import Path
@@ -32,6 +30,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from scenarios import results
+from scenarios.folder_tool import folder_tool_main
 from scenarios.metrics import roll_tracking_rows
 
 SLOW_WINDOW_S = 1.0  # [s] the slow part's averaging window (the law's settling is ~0.5 s)
@@ -78,34 +77,19 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m scenarios.roll_tracking", description=__doc__.split("\n")[0])
-    ap.add_argument("sweep_dir", type=Path)
-    ap.add_argument("--json", action="store_true", help="last line: the rows as one JSON list")
-    args = ap.parse_args(argv)
-    if not args.sweep_dir.is_dir():
-        print(f"roll_tracking: error: {args.sweep_dir}: no such folder", file=sys.stderr)
-        return 2
-    try:
-        rows = split_by_case(args.sweep_dir)
-    except (OSError, ValueError, KeyError) as exc:
-        print(f"roll_tracking: error: {args.sweep_dir}: {exc}".splitlines()[0], file=sys.stderr)
-        return 2
-    if not rows:
-        print(f"roll_tracking: error: {args.sweep_dir}: no run with tracked rows", file=sys.stderr)
-        return 2
-
-    def f(v: float | None, fmt: str = ".2f") -> str:
-        return "-" if v is None else format(v, fmt)
+def print_split(rows: list[dict[str, Any]]) -> None:
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.2f}"
 
     print("| case | runs | rms [deg] | slow | fast | moving-target share | rms moving | rms steady |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['case']} | {r['runs']} | {f(r['rms'])} | {f(r['slow_rms'])} | {f(r['fast_rms'])} | "
               f"{f(r['moving_share'])} | {f(r['moving_rms'])} | {f(r['steady_rms'])} |")  # fmt: skip
-    if args.json:
-        print(json.dumps(rows))
-    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return folder_tool_main("roll_tracking", __doc__ or "", argv, split_by_case, print_split)
 
 
 if __name__ == "__main__":
