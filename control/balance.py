@@ -76,8 +76,10 @@ class BalanceState:
 @dataclass(frozen=True)
 class BalanceOutput:
     """The yaw rate to apply before the roll filter [rad/s], the BEM target and its rate
-    [rad, rad/s], Newton's iterations, and the GP roll term the law used [rad/s^2] (with the
-    steer-rate term: its offset r, and its input gain change)."""
+    [rad, rad/s], Newton's iterations, and the roll term the law used beside the nominal model
+    [rad/s^2]: the GP's (with the steer-rate term: its offset r, and its input gain change)
+    plus the roll integral's estimate, so that the roll filter checks the law's input on the
+    law's own model."""
 
     u_yaw: float
     roll_target: float
@@ -172,7 +174,11 @@ class Balance:
             u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
         else:
             u = u_plan
-        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu, dg)
+        # the roll filter checks the law's input on the law's own model: the GP term and the
+        # roll integral's estimate of the rest (a filter without the estimate holds the roll
+        # short of a target at the band's edge by estimate / (p1 p2), for as long as it stays)
+        mu_law = mu + cfg.balance.roll_ki * st.roll_err_int if phase == "balance" else mu
+        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu_law, dg)
         st = replace(st, bem_offset=offset, roll_e_prev=bem_plan[0] if phase == "balance" else 0.0)
         return out, st
 

@@ -47,7 +47,8 @@ def filter_yaw_rate(
     gain_change: float = 0.0,
 ) -> FilteredYawRate:
     """``u_yaw`` [rad/s] filtered by the roll barriers at the observed state; ``roll_mu`` the
-    GP roll term [rad/s^2] in the drift, ``roll_max`` [rad] the upper bound in use,
+    roll term [rad/s^2] in the drift: the one the roll law used (the GP's and the roll
+    integral's estimate, ``BalanceOutput.roll_mu``), ``roll_max`` [rad] the upper bound in use,
     ``roll_margin`` [rad^2] the paper's variance margin on h_roll, ``gain_change`` the GP's
     change of the input gain [rad/s^2 per rad/s] (``control.balance``: the same model as the
     roll law's)."""

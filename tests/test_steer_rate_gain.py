@@ -95,3 +95,28 @@ def test_without_a_learnt_rate_slope_it_is_the_quasi_steady_law() -> None:
     u_gain, _ = _law(_cfg("input_gain"), residual, obs, obs.steer)
     u_zero, _ = _law(_cfg("zero"), residual, obs, obs.steer)
     assert u_gain == pytest.approx(u_zero, abs=1e-9)
+
+
+def test_the_roll_filter_gets_the_law_s_own_model_with_the_integral() -> None:
+    """The roll term handed to the roll filter is the one the law used: the GP's plus the
+    roll integral's estimate (a filter on the nominal model alone would hold the roll short
+    of a target at the band's edge by that estimate / (p1 p2))."""
+    cfg = ControllerConfig()
+    residual = RateResidual(offset=0.3, slope=0.0)
+    obs = TruckState(0.0, 0.0, 0.0, 0.0, math.radians(2.0), 0.0, 2.5, 0.04, -0.2, 2.5, 0.0)
+    plan = np.array([[0.0, -0.3]] * 5)
+    steer_of = lambda u: math.atan(u * P.wheelbase * math.cos(obs.roll + P.phi_g) / obs.speed)  # noqa: E731
+    held = BalanceState(roll_err_int=0.05)
+    out, st = Balance(P, cfg, residual).step(held, obs, "balance", plan, None, BAND, obs.steer, 0.3, steer_of)
+    assert out.roll_mu == pytest.approx(0.3 + cfg.balance.roll_ki * st.roll_err_int)
+    assert st.roll_err_int != 0.0
+    # and the law's input makes, on that model, the roll acceleration the law asks for
+    bc = cfg.balance
+    wanted = -bc.kp * (obs.roll - out.roll_target) - bc.kd * obs.roll_rate
+    v = max(obs.speed, cfg.steering.min_speed)
+    made = roll_drift(P, obs.roll) + out.roll_mu + roll_gain(P, obs.roll, v) * out.u_yaw
+    assert made == pytest.approx(wanted, rel=1e-9, abs=1e-9)
+    # without the integral terms it is the GP's alone
+    off = cfg.with_fields("balance", integral=False)
+    out0, _ = Balance(P, off, residual).step(BalanceState(), obs, "balance", plan, None, BAND, obs.steer, 0.3, steer_of)
+    assert out0.roll_mu == pytest.approx(0.3)
