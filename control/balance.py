@@ -177,8 +177,7 @@ class Balance:
         # the roll filter checks the law's input on the law's own model: the GP term and the
         # roll integral's estimate of the rest (a filter without the estimate holds the roll
         # short of a target at the band's edge by estimate / (p1 p2), for as long as it stays)
-        mu_law = mu + cfg.balance.roll_ki * st.roll_err_int if phase == "balance" else mu
-        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, mu_law, dg)
+        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, self._disturbance(mu, st) if phase == "balance" else mu, dg)
         st = replace(st, bem_offset=offset, roll_e_prev=bem_plan[0] if phase == "balance" else 0.0)
         return out, st
 
@@ -210,8 +209,13 @@ class Balance:
         """Eq 21 with the roll integral as a disturbance estimate beside the GP term."""
         return roll_law_yaw_rate(
             self.p, obs.roll, obs.roll_rate, obs.speed, roll_e, roll_e_dot, roll_e_dd, gains,
-            mu + self.cfg.balance.roll_ki * st.roll_err_int, self.cfg.steering.min_speed,
+            self._disturbance(mu, st), self.cfg.steering.min_speed,
         )  # fmt: skip
+
+    def _disturbance(self, mu: float, st: BalanceState) -> float:
+        """The roll term [rad/s^2] the law adds to the nominal model: the GP's ``mu`` and the
+        roll integral's estimate (the roll filter checks the law's input on the same)."""
+        return mu + self.cfg.balance.roll_ki * st.roll_err_int
 
     def _roll_integral(self, st: BalanceState, err: float) -> BalanceState:
         bc = self.cfg.balance

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from scenarios import results
-from scenarios.folder_tool import folder_tool_main
+from scenarios.folder_tool import fmt, folder_tool_main, print_table
 from scenarios.spec import load_scenario
 
 
@@ -67,11 +67,11 @@ def breakdown(sweep_dir: Path) -> list[dict[str, Any]]:
 
 
 def print_breakdown(rows: list[dict[str, Any]]) -> None:
-    print("| initiation | goal at handover | runs | arrival ratio median | handover [s] median | after-handover ratio median |")
-    print("|---|---|---:|---:|---:|---:|")
-    for r in rows:
-        print(f"| {r['initiation']} | {r['goal_side']} | {r['runs']} | {r['arrival_ratio_median']:.2f} | "
-              f"{r['handover_s_median']:.2f} | {r['after_handover_ratio_median']:.2f} |")  # fmt: skip
+    header = ("initiation", "goal at handover", "runs", "arrival ratio median", "handover [s] median",
+              "after-handover ratio median")  # fmt: skip
+    keys = ("arrival_ratio_median", "handover_s_median", "after_handover_ratio_median")
+    cells = [(r["initiation"], r["goal_side"], str(r["runs"]), *(fmt(r[k]) for k in keys)) for r in rows]
+    print_table(header, cells, text_columns=2)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,12 +1,13 @@
 """The command line shared by the tools that read a sweep's folder (``scenarios.breakdown``,
-``scenarios.roll_tracking``): one folder argument, ``--json``, one-line errors."""
+``scenarios.roll_tracking``, ``scenarios.plan_gap``): one folder argument, ``--json``,
+one-line errors, and their markdown tables."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,3 +43,17 @@ def folder_tool_main(
     if args.json:
         print(json.dumps(rows))
     return 0
+
+
+def print_table(header: Sequence[str], rows: Sequence[Sequence[str]], text_columns: int = 1) -> None:
+    """A markdown table: ``header``, then ``rows`` of cells already formatted; the first
+    ``text_columns`` columns left-aligned, the numbers after them right-aligned."""
+    print("| " + " | ".join(header) + " |")
+    print("|" + "|".join("---" if i < text_columns else "---:" for i in range(len(header))) + "|")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+
+def fmt(v: float | None, spec: str = ".2f") -> str:
+    """``v`` formatted by ``spec``, "-" for None."""
+    return "-" if v is None else format(v, spec)

@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import json
 import math
-import statistics
 import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from control.types import TruckState
 from scenarios import results
-from scenarios.folder_tool import folder_tool_main
+from scenarios.folder_tool import fmt, folder_tool_main, print_table
 from scenarios.runner import RunOptions, build_controller, load_residual, make_plant
 from scenarios.spec import controller_config, controller_reference, load_scenario, start_pose
 
@@ -80,30 +81,19 @@ def plan_gaps(sweep_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def _quantiles(values: list[float]) -> tuple[float, float]:
-    """(median, 90th percentile) with linear interpolation."""
-    s = sorted(values)
-    if len(s) == 1:
-        return s[0], s[0]
-    pos = 0.9 * (len(s) - 1)
-    lo = int(pos)
-    p90 = s[lo] + (pos - lo) * (s[min(lo + 1, len(s) - 1)] - s[lo])
-    return statistics.median(s), p90
-
-
 def print_gaps(rows: list[dict[str, Any]]) -> None:
-    print("| scene | arrival ratio | planned at the handover | difference |")
-    print("|---|---:|---:|---:|")
+    cells = []
     for r in rows:
         p = r["planned_ratio"]
-        diff = "-" if p is None else f"{r['arrival_ratio'] - p:+.2f}"
-        print(f"| {r['scene']} | {r['arrival_ratio']:.2f} | {'-' if p is None else f'{p:.2f}'} | {diff} |")
+        cells.append((r["scene"], fmt(r["arrival_ratio"]), fmt(p), fmt(None if p is None else r["arrival_ratio"] - p, "+.2f")))
+    print_table(("scene", "arrival ratio", "planned at the handover", "difference"), cells)
     planned = [r for r in rows if r["planned_ratio"] is not None]
     if planned:
-        am, ap = _quantiles([r["arrival_ratio"] for r in planned])
-        pm, pp = _quantiles([r["planned_ratio"] for r in planned])
-        print(f"\n{len(planned)} of {len(rows)} runs with a plan to the goal: arrival ratio median {am:.2f}, "
-              f"p90 {ap:.2f}; planned at the handover median {pm:.2f}, p90 {pp:.2f}")  # fmt: skip
+        arrival = [r["arrival_ratio"] for r in planned]
+        plan = [r["planned_ratio"] for r in planned]
+        print(f"\n{len(planned)} of {len(rows)} runs with a plan to the goal: arrival ratio median "
+              f"{np.median(arrival):.2f}, p90 {np.percentile(arrival, 90):.2f}; planned at the handover median "
+              f"{np.median(plan):.2f}, p90 {np.percentile(plan, 90):.2f}")  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 
 from scenarios import results
-from scenarios.folder_tool import folder_tool_main
+from scenarios.folder_tool import fmt, folder_tool_main, print_table
 from scenarios.metrics import roll_tracking_rows
 
 SLOW_WINDOW_S = 1.0  # [s] the slow part's averaging window (the law's settling is ~0.5 s)
@@ -78,14 +78,9 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
 
 
 def print_split(rows: list[dict[str, Any]]) -> None:
-    def f(v: float | None) -> str:
-        return "-" if v is None else f"{v:.2f}"
-
-    print("| case | runs | rms [deg] | slow | fast | moving-target share | rms moving | rms steady |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
-    for r in rows:
-        print(f"| {r['case']} | {r['runs']} | {f(r['rms'])} | {f(r['slow_rms'])} | {f(r['fast_rms'])} | "
-              f"{f(r['moving_share'])} | {f(r['moving_rms'])} | {f(r['steady_rms'])} |")  # fmt: skip
+    header = ("case", "runs", "rms [deg]", "slow", "fast", "moving-target share", "rms moving", "rms steady")
+    keys = ("rms", "slow_rms", "fast_rms", "moving_share", "moving_rms", "steady_rms")
+    print_table(header, [(r["case"], str(r["runs"]), *(fmt(r[k]) for k in keys)) for r in rows])
 
 
 def main(argv: list[str] | None = None) -> int:
