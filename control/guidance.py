@@ -10,7 +10,9 @@ Two kinds (``guidance.guidance``):
 * ``planner`` (default): a path and speed profile the truck can follow, from the lattice
   planner (``control.planner``) within the turn set (``control.turns``), re-planned every
   ``planner.replan_period_s`` and at once when the truck is off the plan; a new plan
-  replaces the current one only if it is ``keep_plan_margin`` faster. The path follower
+  replaces the current one only if it is ``keep_plan_margin`` faster, or the current one
+  asks turns outside the set as it now is (the set narrows as the truck shows how it turns,
+  ``lean_offset``; a plan's time holds only if the truck makes its turns). The path follower
   (``control.follower``) gives the curvature and speed. On four wheels before a sharp turn,
   the approach (entry point and heading) is planned from the lift's model
   (``control.initiation``); over a ramp the truck drives straight at the ramp speed.
@@ -54,6 +56,7 @@ LEAN_OFFSET_TAU = 2.0  # [s] low-pass of the lean-offset estimate (a few turns' 
 LEAN_OFFSET_STEADY_RATE = math.radians(5.0)  # [rad/s] estimated only while the roll is this steady
 LEAN_OFFSET_MAX = math.radians(2.0)  # [rad] bound of the estimate
 LEAN_OFFSET_STEP = math.radians(0.1)  # [rad] plans see it in these steps (their cache keys)
+PLAN_TURN_TOLERANCE = 0.02  # [m/s^2] a kept plan's turns may exceed the set by this (g x one lean-offset step)
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
@@ -506,7 +509,14 @@ class Guidance:
                     np.array([ex]), np.array([ey]), np.array([eyaw]),
                     np.array([max(gs.path.v[-1], 0.5)]), target, self.discs,
                 )[0]  # fmt: skip
-                keep = gs.path.reached and new.cost + pc.keep_plan_margin >= remaining + rest
+                # a plan is kept only while the truck can still make its turns: its time
+                # assumes them, and the set shrinks as the truck shows how it turns
+                # (``_turns_now``), so a plan made with a wider set claims a time no longer on offer
+                keep = (
+                    gs.path.reached
+                    and turns.admits(*gs.path.remaining(point), PLAN_TURN_TOLERANCE)
+                    and new.cost + pc.keep_plan_margin >= remaining + rest
+                )
         elif gs.path is not None and point is not None and not off and not new.reached:
             # a search that ran out of budget does not replace a plan that still leads on
             keep = gs.path.reached and gs.path.remaining_time(point) > self.cfg.dt

@@ -110,3 +110,50 @@ def test_the_ramp_barrier_arms_on_two_wheels_once_the_truck_is_clear_of_it() -> 
     assert not SafePlanner(P, CFG.with_fields("barriers", use_cbf=False), (), keep_out)._ramp_clear(
         st, at(9.0), "balance", 0.0
     )
+
+
+def test_a_plan_is_kept_only_while_the_turn_set_still_holds_its_turns() -> None:
+    """A plan's time assumes its turns: when the truck shows that it turns right less (the
+    lean offset narrows the set), a plan that asks the old set's right turns is replaced by
+    one inside the new set; while the set is unchanged, re-planning from the plan's own
+    start keeps it (the new plan is not ``keep_plan_margin`` faster)."""
+    from dataclasses import replace
+
+    from control.types import Reference
+
+    g = Guidance(P, CFG, TWIN_BAND, ())
+    obs = TruckState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 2.0, 0.0)
+    ref = Reference("goal", 2.0, goal=(7.0, -9.0), tolerance=1.0)  # a hard right turn
+    gs, replanned, _ = g._maybe_replan(GuidanceState(phase="balance"), obs, ref)
+    assert replanned and gs.path is not None and gs.path.reached
+    first = gs.path
+    kappa, v = first.remaining(first.locate(obs.x, obs.y, obs.yaw))
+    wide = g._turns_now(obs, 0.0)
+    assert float(np.max(-kappa * v**2)) > 0.95 * wide.a_right  # the plan uses the right turn
+
+    kept, _, _ = g._maybe_replan(replace(gs, replan_at=-math.inf), obs, ref)
+    assert kept.path is first
+
+    narrowed = replace(gs, replan_at=-math.inf, lean_offset=math.radians(0.6))
+    new, _, _ = g._maybe_replan(narrowed, obs, ref)
+    turns = g._turns_now(obs, narrowed.lean_offset)
+    assert turns.a_right < wide.a_right
+    assert new.path is not first
+    assert turns.admits(*new.path.remaining(new.path.locate(obs.x, obs.y, obs.yaw)), 0.02)
+    assert not turns.admits(kappa, v, 0.02)
+
+
+def test_turn_set_admits_a_path_within_each_sides_limit_and_cap() -> None:
+    from control.turns import two_wheel_turns
+
+    t = two_wheel_turns(P, TWIN_BAND, CFG.turns, CFG.steering)
+    v = np.full(3, 2.0)
+    kl, kr = t.kappa_limits(2.0)
+    assert t.admits(np.array([0.0, kl, -kr]), v, 0.0)
+    assert not t.admits(np.array([0.0, kl * 1.05, 0.0]), v, 0.0)
+    assert not t.admits(np.array([0.0, -kr * 1.05, 0.0]), v, 0.0)
+    assert t.admits(np.array([-kr * 1.05]), v[:1], 0.05 * kr * 4.0 + 1e-9)
+    slow = np.full(1, 0.3)  # at low speed the steering's cap, not the band, binds
+    cap = t.kappa_limits(0.3)[0]
+    assert cap == pytest.approx(t.kappa_cap_left)
+    assert t.admits(np.array([cap]), slow, 0.0) and not t.admits(np.array([cap * 1.05]), slow, 0.0)
