@@ -2,7 +2,8 @@
 
 ``ResidualDataset`` is what ``learning.io.save_dataset`` writes and what
 ``learning.gp.fit_dataset`` fits. Shapes: ``features`` (N, d), ``targets`` (N, 3) with
-columns ``TARGET_NAMES`` = (x_dd, y_dd, roll_dd) [m/s^2, m/s^2, rad/s^2],
+columns ``TARGET_NAMES`` = (x_dd, y_dd, roll_dd) [m/s^2, m/s^2, rad/s^2] (the planar pair
+in the feature set's ``planar_frame``: world, or along and normal to the velocity),
 ``samples.data`` (N, len(RAW_COLUMNS)), ``samples.training_wheel`` (N,) bool.
 
 Target source (``TargetSource``). ``"true"``: the raw columns come from the plant's true
@@ -223,12 +224,14 @@ def make_dataset(
 ) -> ResidualDataset:
     """A data set of ``samples``: features by ``feature_set.build``, targets by
     ``learning.residuals.residual_targets`` against ``nominal_params`` (the same two
-    functions whatever the ``target_source``)."""
+    functions whatever the ``target_source``), the planar pair in the feature set's frame
+    (``FeatureSet.planar_from_world``)."""
     fs = get_feature_set(feature_set) if isinstance(feature_set, str) else feature_set
+    world = residual_targets(nominal_params, samples, nominal_variant)
     return ResidualDataset(
         feature_set=fs,
         features=fs.build(samples),
-        targets=residual_targets(nominal_params, samples, nominal_variant),
+        targets=fs.planar_from_world(samples["x_dot"], samples["y_dot"], world),
         samples=samples,
         nominal_variant=nominal_variant,
         nominal_params=nominal_params,

@@ -20,6 +20,16 @@ A :class:`FeatureSet` is a name plus an ordered tuple of raw columns (see
     learned, so the GP can fit the training data almost trivially, and those
     accelerations are unknown inside the MPC prediction. Kept only to reproduce the paper.
 
+``causal_body`` (d = 5)
+    xi = [roll, roll_rate, steer, speed, steer_rate]: the causal set without the world-frame
+    velocities, so nothing the GP learns depends on the heading (the floor is the same in
+    every direction: with x_dot, y_dot as features the shipped twin GP's roll mean moved by
+    ~1 rad/s^2 with the heading alone at a fixed roll, steer and speed, and a truck turning
+    at a held roll saw it as a drifting disturbance). Its planar targets are in the
+    velocity's frame (``planar_frame = "velocity"``): [a_t, a_n] = R(-theta) [x_dd, y_dd],
+    theta = atan2(y_dot, x_dot), the along-track and leftward-normal residuals, which are
+    heading-free too; ``FeatureSet.planar_to_world`` turns predictions back.
+
 Derivatives with respect to roll. The MPC and the BEM need d mu / d roll. The feature
 Jacobian :meth:`FeatureSet.roll_jacobian` is the *partial* derivative with every other
 column held fixed: x_dot, y_dot (and speed, steer, steer_rate, and in the paper set the
@@ -32,6 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -49,14 +60,20 @@ def _names(columns: object) -> frozenset[str]:
     return frozenset(dir(columns))
 
 
+PlanarFrame = Literal["world", "velocity"]
+
+
 @dataclass(frozen=True)
 class FeatureSet:
-    """An ordered list of raw columns used as GP input. ``dim`` = len(columns)."""
+    """An ordered list of raw columns used as GP input. ``dim`` = len(columns).
+    ``planar_frame``: the frame of the planar targets (x_dd, y_dd) a GP on this set learns,
+    ``"world"`` or ``"velocity"`` (module docstring); the roll target has no frame."""
 
     name: str
     columns: tuple[str, ...]
     description: str = ""
     leaks_target: bool = False
+    planar_frame: PlanarFrame = "world"
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.columns if c not in RAW_COLUMNS]
@@ -122,6 +139,40 @@ class FeatureSet:
         except KeyError as exc:
             raise KeyError(f"feature set {self.name!r} needs column {exc.args[0]!r}") from None
 
+    def planar_from_world(self, x_dot: ArrayLike, y_dot: ArrayLike, values: np.ndarray) -> np.ndarray:
+        """``values`` (N, 3) = [x_dd, y_dd, roll_dd] with the planar pair in this set's frame
+        (a copy; the same array for the world frame): R(-theta) [x_dd, y_dd] with theta the
+        direction of the velocity (x_dot, y_dot) [m/s], each (N,) or scalar."""
+        if self.planar_frame == "world":
+            return values
+        c, s = _velocity_direction(x_dot, y_dot)
+        out = np.array(values, dtype=np.float64)
+        out[:, 0] = c * values[:, 0] + s * values[:, 1]
+        out[:, 1] = -s * values[:, 0] + c * values[:, 1]
+        return out
+
+    def planar_to_world(
+        self, x_dot: ArrayLike, y_dot: ArrayLike, mean: np.ndarray, variance: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """A prediction in this set's frame back to the world's: the mean (N, 3) (and any
+        other (N, 3) linear in it, e.g. d mean / d roll) rotated by R(theta), and the
+        variance (N, 3) of independent outputs, var_x = c^2 var_t + s^2 var_n, var_y = s^2
+        var_t + c^2 var_n (their sum, the planar total, is the frame's). Copies, or the
+        arrays themselves for the world frame."""
+        if self.planar_frame == "world":
+            return mean, variance
+        c, s = _velocity_direction(x_dot, y_dot)
+        m = np.array(mean, dtype=np.float64)
+        m[:, 0] = c * mean[:, 0] - s * mean[:, 1]
+        m[:, 1] = s * mean[:, 0] + c * mean[:, 1]
+        if variance is None:
+            return m, None
+        v = np.array(variance, dtype=np.float64)
+        c2, s2 = c * c, s * s
+        v[:, 0] = c2 * variance[:, 0] + s2 * variance[:, 1]
+        v[:, 1] = s2 * variance[:, 0] + c2 * variance[:, 1]
+        return m, v
+
     def roll_jacobian(self) -> np.ndarray:
         """d xi / d roll, shape ``(dim,)``: the unit vector at ``roll`` (others held fixed)."""
         e = np.zeros(self.dim)
@@ -143,7 +194,8 @@ CAUSAL_NO_RATE = FeatureSet(
 CAUSAL_BODY = FeatureSet(
     name="causal_body",
     columns=("roll", "roll_rate", "steer", "speed", "steer_rate"),
-    description="causal set without the world-frame velocities: heading-invariant (the twin)",
+    description="causal set without the world-frame velocities, planar targets in the velocity's frame: heading-free",
+    planar_frame="velocity",
 )
 PAPER = FeatureSet(
     name="paper",
@@ -156,6 +208,15 @@ FEATURE_SETS: dict[str, FeatureSet] = {
     fs.name: fs for fs in (CAUSAL, CAUSAL_NO_RATE, CAUSAL_BODY, PAPER)
 }
 DEFAULT_FEATURE_SET = CAUSAL
+
+
+def _velocity_direction(x_dot: ArrayLike, y_dot: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(cos theta, sin theta) of the velocity's direction, (1, 0) at rest."""
+    vx, vy = np.asarray(x_dot, dtype=np.float64), np.asarray(y_dot, dtype=np.float64)
+    v = np.hypot(vx, vy)
+    moving = v > 1e-9
+    safe = np.where(moving, v, 1.0)
+    return np.where(moving, vx / safe, 1.0), np.where(moving, vy / safe, 0.0)
 
 
 def get_feature_set(name: str) -> FeatureSet:

@@ -54,6 +54,11 @@ from control.residual import ResidualPrediction, ResidualQuery
 DEFAULT_TRUST_RATIO = (0.3, 0.6)
 CACHE_VERSION = "v3"  # v3: zero-mean prior (learning.gp.GPConfig.zero_mean_prior)
 DEFAULT_POINTS = 1000
+# Each plant's GP features (``skistunt collect``'s and the recipe's default): the twin's floor
+# is the same in every direction, so its GP learns nothing that turns with the heading
+# (``causal_body``); the paper's plant has a heading term in its unmodelled dynamics
+# (``learning.synthetic``), which needs the world-frame velocities.
+PLANT_FEATURE_SETS = {"twin": "causal_body", "analytic": "causal"}
 
 
 class GPResidual:
@@ -81,6 +86,7 @@ class GPResidual:
         # the prior variance per output, once (the trust weight needs it on every query)
         self._prior_var = None if model is None else model.signal_variance_physical()
         self.columns = predictor.feature_set.columns
+        self.planar_frame = predictor.feature_set.planar_frame  # the adapter answers in the world's
         bad = [c for c in self.columns if c.endswith("_dd")]
         if bad:
             raise ValueError(
@@ -148,6 +154,10 @@ class GPResidual:
             w = self.trust_weight(np.atleast_2d(var))
             mean, droll = w * mean, w * droll
         var = np.atleast_2d(var) if variance else np.zeros_like(mean)
+        if self.planar_frame != "world":
+            fs = self.predictor.feature_set
+            mean, var = fs.planar_to_world(query.x_dot, query.y_dot, mean, var)
+            droll, _ = fs.planar_to_world(query.x_dot, query.y_dot, droll)
         if self.rebase:
             shift, slope = self._shift_and_slope(query, roll_gradient)
             mean, droll = mean + shift, droll + slope
@@ -188,6 +198,10 @@ class GPResidual:
         var0 = var0[None, :]
         if self.trust_ratio is not None:
             mean = self.trust_weight(var0) * mean
+        if self.planar_frame != "world":  # every row in its own velocity's frame, the variance the state's
+            fs = self.predictor.feature_set
+            mean, _ = fs.planar_to_world(query.x_dot, query.y_dot, mean)
+            _, var0 = fs.planar_to_world(query.x_dot[:1], query.y_dot[:1], mean[:1], var0)
         if self.rebase:
             mean = mean + self._shift_and_slope(query, False)[0]
         var = np.repeat(var0, n, axis=0)

@@ -46,6 +46,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from scenarios.gp_adapter import PLANT_FEATURE_SETS
 from scenarios.results import atomic_write_bytes, atomic_write_text
 
 PROG = "skistunt"
@@ -66,7 +67,7 @@ class RecipeConfig:
     # it the excitation's roll residual is noise to the GP (a fit on E + D_0 without it cut
     # the held-out roll_dd error by 7 %). The controller asks each state at its own steer
     # rate (controller.gp_steer_rate).
-    features: str = "causal"
+    features: str = PLANT_FEATURE_SETS["twin"]
     policy: tuple[str, ...] = POLICY
     runs: int = 8  # per scenario and round
     policy_seed: int = 1000

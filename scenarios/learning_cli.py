@@ -146,7 +146,8 @@ def _collect(argv: list[str]) -> int:
     ap.add_argument("--samples", type=_positive_int, default=1000, metavar="N")
     ap.add_argument("--seed", type=int, default=0, metavar="S")
     ap.add_argument("--randomize", action="store_true", help="a randomised twin per episode")
-    ap.add_argument("--features", choices=tuple(FEATURE_SETS), default="causal")
+    ap.add_argument("--features", choices=tuple(FEATURE_SETS), default=None,
+                    help="default: the plant's (PLANT_FEATURE_SETS)")  # fmt: skip
     ap.add_argument("--nominal", choices=NOMINAL_VARIANTS, default="simplified")
     ap.add_argument("--stride", type=_positive_int, default=None, metavar="K",
                     help="one sample every K control periods")  # fmt: skip
@@ -175,6 +176,10 @@ def _collect(argv: list[str]) -> int:
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     ap.add_argument("--out", required=True, metavar="FILE.npz")
     args = ap.parse_args(argv)
+    if args.features is None:
+        from scenarios.gp_adapter import PLANT_FEATURE_SETS
+
+        args.features = PLANT_FEATURE_SETS[args.plant]
     out = _out_path(args.out)
     if args.planar is not None and args.targets != "sensor":
         raise UsageError("--planar needs --targets sensor")
@@ -273,11 +278,21 @@ def _nonnegative_float(text: str) -> float:
     return v
 
 
+def _frame_line(fs: Any) -> str:
+    """Which frame the planar rows (x_dd, y_dd) are in."""
+    if fs.planar_frame == "velocity":
+        return "planar rows in the velocity's frame: x_dd along it, y_dd normal to it (left)"
+    return "planar rows in the world frame"
+
+
 def _print_residual_sizes(ds: Any) -> None:
     """The nominal model, and per output the rms of the measured and the residual target."""
     rms = np.sqrt(np.mean(ds.targets**2, axis=0))
-    meas = np.sqrt(np.mean(np.column_stack([ds.samples[c] for c in ds.target_names]) ** 2, 0))
+    measured = np.column_stack([ds.samples[c] for c in ds.target_names])
+    measured = ds.feature_set.planar_from_world(ds.samples["x_dot"], ds.samples["y_dot"], measured)
+    meas = np.sqrt(np.mean(measured**2, 0))
     print(f"nominal: {ds.nominal_variant}, {ds.nominal_params}")
+    print(_frame_line(ds.feature_set))
     for name, r, m in zip(ds.target_names, rms, meas, strict=True):
         print(f"  {name:8s} rms measured {m:8.4f}   rms residual {r:8.4f}")
 
@@ -593,6 +608,7 @@ def _evaluate(argv: list[str]) -> int:
     trained_on = model.metadata.extra.get("targets", "true")
     print(f"data  {args.data}: {len(ds)} samples used ({len(raw) - len(ds)} training-wheel "
           f"samples left out); {ds.target_source} targets (the GP's: {trained_on})")  # fmt: skip
+    print(_frame_line(ds.feature_set))
     print(f"{'output':8s} {'unit':8s} {'rmse nominal':>13s} {'rmse GP':>10s} {'cut':>6s} "
           f"{'cover 2s':>9s} {'NLL':>8s}")  # fmt: skip
     result: dict[str, dict[str, float]] = {}

@@ -150,3 +150,47 @@ def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
     raw = gp.predictor.mean(gp._features(q.rows(slice(1, n))))
     np.testing.assert_allclose(along.mean[1:], w0 * raw, rtol=1e-12, atol=1e-12)
     assert each.mean.shape == along.mean.shape
+
+
+def test_a_heading_free_gp_learns_in_the_velocitys_frame_and_answers_in_the_worlds() -> None:
+    """``causal_body``: the planar targets are the world's rotated into the velocity's frame
+    (the roll target unchanged); the adapter answers in the world's frame, so at one body
+    state the roll mean, the planar magnitude and the planar variance's total are the same
+    at every heading, and the planar mean turns with the heading."""
+    world = synthetic_dataset(150, 3, feature_set="causal", noise_std=(0.01, 0.01, 0.05))
+    body = world.with_feature_set("causal_body")
+    theta = np.arctan2(world.samples["y_dot"], world.samples["x_dot"])
+    c, s = np.cos(theta), np.sin(theta)
+    wx, wy = world.targets[:, 0], world.targets[:, 1]
+    np.testing.assert_allclose(body.targets[:, 0], c * wx + s * wy, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(body.targets[:, 1], -s * wx + c * wy, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(body.targets[:, 2], world.targets[:, 2])
+
+    gp = GPResidual(ResidualPredictor(fit_dataset(body, GPConfig(max_points=150, seed=3)).model), trust_ratio=None)
+    heading = np.linspace(-np.pi, np.pi, 9)
+    n = heading.size
+    v = 2.2
+    q = ResidualQuery(
+        x_dot=v * np.cos(heading), y_dot=v * np.sin(heading), roll=np.full(n, 0.05),
+        roll_rate=np.full(n, 0.1), steer=np.full(n, 0.1), speed=np.full(n, v), steer_rate=np.zeros(n),
+    )  # fmt: skip
+    p = gp.predict(q)
+    np.testing.assert_allclose(p.mean[:, 2], p.mean[0, 2], rtol=1e-8)
+    np.testing.assert_allclose(p.variance[:, 2], p.variance[0, 2], rtol=1e-8)
+    np.testing.assert_allclose(p.variance[:, 0] + p.variance[:, 1], p.variance[0, 0] + p.variance[0, 1], rtol=1e-9)
+    # the planar mean in each query's velocity frame is one vector
+    ch, sh = np.cos(heading), np.sin(heading)
+    along = ch * p.mean[:, 0] + sh * p.mean[:, 1]
+    normal = -sh * p.mean[:, 0] + ch * p.mean[:, 1]
+    assert abs(along[0]) + abs(normal[0]) > 1e-6
+    np.testing.assert_allclose(along, along[0], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(normal, normal[0], rtol=1e-9, atol=1e-12)
+    # predict_along answers in the same frame: its first row is predict's
+    first = gp.predict_along(q.rows(slice(2, 3)))
+    np.testing.assert_allclose(first.mean[0], p.mean[2], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(first.variance[0], p.variance[2], rtol=1e-7, atol=1e-12)
+    # the roll gradient is the roll column's finite difference
+    eps = 1e-5
+    up = gp.predict(ResidualQuery(**{**q.__dict__, "roll": q.roll + eps})).mean
+    dn = gp.predict(ResidualQuery(**{**q.__dict__, "roll": q.roll - eps})).mean
+    np.testing.assert_allclose(p.dmean_droll, (up - dn) / (2 * eps), rtol=1e-4, atol=1e-6)

@@ -59,7 +59,7 @@ def test_collect_writes_a_self_describing_data_set(twin_data: Path) -> None:
     assert np.all(np.abs(ds.samples["roll"]) < math.radians(30))
     # residual = measured - nominal
     assert not np.allclose(ds.targets, 0)
-    assert ds.nominal_variant == "simplified" and ds.feature_set.name == "causal"
+    assert ds.nominal_variant == "simplified" and ds.feature_set.name == "causal_body"
 
 
 def test_collect_is_deterministic_for_a_seed(tmp_path: Path) -> None:
@@ -100,7 +100,7 @@ def test_collect_on_the_analytic_plant_gives_the_papers_residual(tmp_path: Path)
 def test_train_and_evaluate(capsys: pytest.CaptureFixture[str], trained: Path,
                             twin_data: Path, tmp_path: Path) -> None:  # fmt: skip
     model = load_model(trained)
-    assert model.feature_set == "causal" and model.nominal_variant == "simplified"
+    assert model.feature_set == "causal_body" and model.nominal_variant == "simplified"
     assert model.metadata.nominal_params["roll_inertia"] == pytest.approx(1.35)
     assert model.metadata.extra["data_file_sha256"].startswith("sha256:")
     assert read_metadata(trained)["factors"] == "recomputed"
