@@ -56,7 +56,6 @@ LEAN_OFFSET_TAU = 2.0  # [s] low-pass of the lean-offset estimate (a few turns' 
 LEAN_OFFSET_STEADY_RATE = math.radians(5.0)  # [rad/s] estimated only while the roll is this steady
 LEAN_OFFSET_MAX = math.radians(2.0)  # [rad] bound of the estimate
 LEAN_OFFSET_STEP = math.radians(0.1)  # [rad] plans see it in these steps (their cache keys)
-PLAN_TURN_TOLERANCE = 0.02  # [m/s^2] a kept plan's turns may exceed the set by this (g x one lean-offset step)
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
@@ -511,10 +510,12 @@ class Guidance:
                 )[0]  # fmt: skip
                 # a plan is kept only while the truck can still make its turns: its time
                 # assumes them, and the set shrinks as the truck shows how it turns
-                # (``_turns_now``), so a plan made with a wider set claims a time no longer on offer
+                # (``_turns_now``), so a plan made with a wider set claims a time no longer on
+                # offer. Plans lean ``roll_margin`` less than the band allows, which leaves a
+                # kept plan that much room (g roll_margin of lateral acceleration, to first order)
                 keep = (
                     gs.path.reached
-                    and turns.admits(*gs.path.remaining(point), PLAN_TURN_TOLERANCE)
+                    and turns.admits(*gs.path.remaining(point), self.p.gravity * pc.roll_margin)
                     and new.cost + pc.keep_plan_margin >= remaining + rest
                 )
         elif gs.path is not None and point is not None and not off and not new.reached:

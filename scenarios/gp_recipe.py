@@ -66,7 +66,8 @@ class RecipeConfig:
     # acceleration the steer rate drives (the x_G term the paper's nominal drops); without
     # it the excitation's roll residual is noise to the GP (a fit on E + D_0 without it cut
     # the held-out roll_dd error by 7 %). The controller asks each state at its own steer
-    # rate (controller.gp_steer_rate).
+    # rate (controller.gp_steer_rate). Heading-free (``causal_body``): nothing the twin's GP
+    # learns may turn with the heading, for the twin's floor does not.
     features: str = PLANT_FEATURE_SETS["twin"]
     policy: tuple[str, ...] = POLICY
     runs: int = 8  # per scenario and round

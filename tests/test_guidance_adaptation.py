@@ -114,9 +114,10 @@ def test_the_ramp_barrier_arms_on_two_wheels_once_the_truck_is_clear_of_it() -> 
 
 def test_a_plan_is_kept_only_while_the_turn_set_still_holds_its_turns() -> None:
     """A plan's time assumes its turns: when the truck shows that it turns right less (the
-    lean offset narrows the set), a plan that asks the old set's right turns is replaced by
-    one inside the new set; while the set is unchanged, re-planning from the plan's own
-    start keeps it (the new plan is not ``keep_plan_margin`` faster)."""
+    lean offset narrows the set) by more than the room the plans leave (``roll_margin``), a
+    plan that asks the old set's right turns is replaced by one inside the new set; while the
+    set is unchanged, re-planning from the plan's own start keeps it (the new plan is not
+    ``keep_plan_margin`` faster)."""
     from dataclasses import replace
 
     from control.types import Reference
@@ -134,13 +135,13 @@ def test_a_plan_is_kept_only_while_the_turn_set_still_holds_its_turns() -> None:
     kept, _, _ = g._maybe_replan(replace(gs, replan_at=-math.inf), obs, ref)
     assert kept.path is first
 
-    narrowed = replace(gs, replan_at=-math.inf, lean_offset=math.radians(0.6))
+    narrowed = replace(gs, replan_at=-math.inf, lean_offset=math.radians(1.2))
     new, _, _ = g._maybe_replan(narrowed, obs, ref)
     turns = g._turns_now(obs, narrowed.lean_offset)
     assert turns.a_right < wide.a_right
     assert new.path is not first
-    assert turns.admits(*new.path.remaining(new.path.locate(obs.x, obs.y, obs.yaw)), 0.02)
-    assert not turns.admits(kappa, v, 0.02)
+    assert turns.admits(*new.path.remaining(new.path.locate(obs.x, obs.y, obs.yaw)), 1e-9)
+    assert not turns.admits(kappa, v, P.gravity * CFG.planner.roll_margin)
 
 
 def test_turn_set_admits_a_path_within_each_sides_limit_and_cap() -> None:
