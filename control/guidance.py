@@ -10,9 +10,7 @@ Two kinds (``guidance.guidance``):
 * ``planner`` (default): a path and speed profile the truck can follow, from the lattice
   planner (``control.planner``) within the turn set (``control.turns``), re-planned every
   ``planner.replan_period_s`` and at once when the truck is off the plan; a new plan
-  replaces the current one only if it is ``keep_plan_margin`` faster, or the current one
-  asks turns outside the set as it now is (the set narrows as the truck shows how it turns,
-  ``lean_offset``; a plan's time holds only if the truck makes its turns). The path follower
+  replaces the current one only if it is ``keep_plan_margin`` faster. The path follower
   (``control.follower``) gives the curvature and speed. On four wheels before a sharp turn,
   the approach (entry point and heading) is planned from the lift's model
   (``control.initiation``); over a ramp the truck drives straight at the ramp speed.
@@ -508,16 +506,7 @@ class Guidance:
                     np.array([ex]), np.array([ey]), np.array([eyaw]),
                     np.array([max(gs.path.v[-1], 0.5)]), target, self.discs,
                 )[0]  # fmt: skip
-                # a plan is kept only while the truck can still make its turns: its time
-                # assumes them, and the set shrinks as the truck shows how it turns
-                # (``_turns_now``), so a plan made with a wider set claims a time no longer on
-                # offer. Plans lean ``roll_margin`` less than the band allows, which leaves a
-                # kept plan that much room (g roll_margin of lateral acceleration, to first order)
-                keep = (
-                    gs.path.reached
-                    and turns.admits(*gs.path.remaining(point), self.p.gravity * pc.roll_margin)
-                    and new.cost + pc.keep_plan_margin >= remaining + rest
-                )
+                keep = gs.path.reached and new.cost + pc.keep_plan_margin >= remaining + rest
         elif gs.path is not None and point is not None and not off and not new.reached:
             # a search that ran out of budget does not replace a plan that still leads on
             keep = gs.path.reached and gs.path.remaining_time(point) > self.cfg.dt

@@ -144,11 +144,6 @@ class PlannedPath:
             self.v[i] + f * (self.v[i + 1] - self.v[i]),
         )
 
-    def remaining(self, point: PathPoint) -> tuple[np.ndarray, np.ndarray]:
-        """(kappa [1/m], v [m/s]) of the samples from ``point``'s segment to the end."""
-        i = point.index
-        return np.asarray(self.kappa[i:]), np.asarray(self.v[i:])
-
     def remaining_time(self, point: PathPoint) -> float:
         """Planned time [s] from ``point`` to the end."""
         return max(0.0, self.duration - (point.index + point.frac) * self.dt)

@@ -30,8 +30,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from control.config import SafetyConfig, SteeringConfig, TurnConfig
 from control.params import TruckParams
 from control.types import RollBand
@@ -66,18 +64,6 @@ class TurnSet:
     def clip_kappa(self, speed: float, kappa: float) -> float:
         kl, kr = self.kappa_limits(speed)
         return min(max(kappa, -kr), kl)
-
-    def admits(self, kappa: np.ndarray, speed: np.ndarray, tolerance: float) -> bool:
-        """Whether every sample of a path (curvature [1/m] and speed [m/s], shape (n,)) lies
-        in this set, each side's lateral acceleration v^2 kappa within ``tolerance`` [m/s^2]
-        of its limit at that speed (the steering's cap included)."""
-        if kappa.size == 0:
-            return True
-        v2 = np.maximum(speed, 1e-3) ** 2
-        a = v2 * kappa
-        left = np.minimum(self.a_left, v2 * self.kappa_cap_left) + tolerance
-        right = np.minimum(self.a_right, v2 * self.kappa_cap_right) + tolerance
-        return bool(np.all((a <= left) & (a >= -right)))
 
     def lean_limits(self, speed: float, gravity: float) -> tuple[float, float]:
         """(lo, hi) [rad]: the leans whose steady turn the steering holds at ``speed`` within its
