@@ -91,7 +91,7 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     meta = read_metadata(path)
     assert meta["schema_version"] == SCHEMA_VERSION and meta["factors"] == "recomputed"
     model = load_model(path)
-    assert model.feature_set == "causal" and model.nominal_variant == "simplified"
+    assert model.feature_set == "causal_body" and model.nominal_variant == "simplified"
     assert model.metadata.extra["reproduce"].startswith("skistunt gp-recipe")
     assert 500 <= model.n_train <= 2500
 
@@ -100,11 +100,15 @@ def test_shipped_twin_gp_loads_and_behaves() -> None:
     X_train = model.x_train * model.x_scale + model.x_mean
     rng = np.random.default_rng(0)
     near = X_train[rng.integers(0, model.n_train, 50)]
-    far = near + 4.0 * model.x_scale  # far outside the excitation, in every feature
+    far = near + 10.0 * model.x_scale  # far outside the data, in every feature (past the longest length scale)
     cols = gp.predictor.feature_set.columns
 
     def query(X: np.ndarray) -> ResidualQuery:
-        return ResidualQuery(**{c: X[:, i] for i, c in enumerate(cols)})
+        """The features' columns, and a velocity along x at the speed (a heading-free GP
+        reads none; at heading 0 its planar frame is the world's)."""
+        given = {c: X[:, i] for i, c in enumerate(cols)}
+        speed = given["speed"]
+        return ResidualQuery(**{"x_dot": speed, "y_dot": np.zeros_like(speed), **given})
 
     pn, pf = gp.predict(query(near)), gp.predict(query(far))
     for p in (pn, pf):
@@ -147,7 +151,8 @@ def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
     np.testing.assert_allclose(along.variance, np.repeat(first.variance, n, axis=0), rtol=1e-6, atol=1e-10)
     each = gp.predict(q, variance=True, roll_gradient=False)  # each row with its own trust
     w0 = gp.trust_weight(first.variance)[0]
-    raw = gp.predictor.mean(gp._features(q.rows(slice(1, n))))
+    ahead = q.rows(slice(1, n))
+    raw, _ = gp.predictor.feature_set.planar_to_world(ahead.x_dot, ahead.y_dot, gp.predictor.mean(gp._features(ahead)))
     np.testing.assert_allclose(along.mean[1:], w0 * raw, rtol=1e-12, atol=1e-12)
     assert each.mean.shape == along.mean.shape
 
