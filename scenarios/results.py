@@ -50,6 +50,7 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; results and shipped models are meant to be shared
         os.replace(tmp, path)
     except BaseException:
         # Also on KeyboardInterrupt: never leave temp files behind.

@@ -92,3 +92,12 @@ def test_npz_loads_without_pickle(tmp_path: Path) -> None:
     results.write_trajectory_npz(tmp_path / "t.npz", traj())
     with np.load(tmp_path / "t.npz", allow_pickle=False) as z:
         assert set(z.files) == set(traj())
+
+
+def test_atomic_writes_leave_a_file_others_can_read(tmp_path: Path) -> None:
+    """The temporary file is private while it is written (mkstemp's 0600); the file moved into
+    place is readable by all (0644), as a plain open would leave it under the usual umask."""
+    path = results.atomic_write_text(tmp_path / "out" / "summary.json", "{}")
+    assert path.read_text() == "{}"
+    assert (path.stat().st_mode & 0o777) == 0o644
+    assert [p.name for p in path.parent.iterdir()] == ["summary.json"]  # no temp file left
