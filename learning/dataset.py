@@ -24,7 +24,7 @@ from typing import Any, Literal, get_args
 import numpy as np
 
 from control.params import TruckParams
-from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set
+from learning.features import DEFAULT_FEATURE_SET, FeatureSet, get_feature_set, velocity_direction
 from learning.residuals import TARGET_NAMES, NominalVariant, check_variant, residual_targets
 from learning.samples import RAW_COLUMNS, Samples
 
@@ -231,7 +231,7 @@ def make_dataset(
     return ResidualDataset(
         feature_set=fs,
         features=fs.build(samples),
-        targets=fs.planar_from_world(samples["x_dot"], samples["y_dot"], world),
+        targets=fs.planar_from_world(velocity_direction(samples["x_dot"], samples["y_dot"]), world),
         samples=samples,
         nominal_variant=nominal_variant,
         nominal_params=nominal_params,

@@ -28,7 +28,8 @@ A :class:`FeatureSet` is a name plus an ordered tuple of raw columns (see
     at a held roll saw it as a drifting disturbance). Its planar targets are in the
     velocity's frame (``planar_frame = "velocity"``): [a_t, a_n] = R(-theta) [x_dd, y_dd],
     theta = atan2(y_dot, x_dot), the along-track and leftward-normal residuals, which are
-    heading-free too; ``FeatureSet.planar_to_world`` turns predictions back.
+    heading-free too; ``FeatureSet.planar_to_world`` turns predictions back
+    (``velocity_direction`` gives the rotation both take).
 
 Derivatives with respect to roll. The MPC and the BEM need d mu / d roll. The feature
 Jacobian :meth:`FeatureSet.roll_jacobian` is the *partial* derivative with every other
@@ -139,29 +140,29 @@ class FeatureSet:
         except KeyError as exc:
             raise KeyError(f"feature set {self.name!r} needs column {exc.args[0]!r}") from None
 
-    def planar_from_world(self, x_dot: ArrayLike, y_dot: ArrayLike, values: np.ndarray) -> np.ndarray:
+    def planar_from_world(self, direction: tuple[np.ndarray, np.ndarray], values: np.ndarray) -> np.ndarray:
         """``values`` (N, 3) = [x_dd, y_dd, roll_dd] with the planar pair in this set's frame
-        (a copy; the same array for the world frame): R(-theta) [x_dd, y_dd] with theta the
-        direction of the velocity (x_dot, y_dot) [m/s], each (N,) or scalar."""
+        (a copy; the same array for the world frame): R(-theta) [x_dd, y_dd], ``direction`` =
+        (cos theta, sin theta) of the velocity (``velocity_direction``), each (N,)."""
         if self.planar_frame == "world":
             return values
-        c, s = _velocity_direction(x_dot, y_dot)
+        c, s = direction
         out = np.array(values, dtype=np.float64)
         out[:, 0] = c * values[:, 0] + s * values[:, 1]
-        out[:, 1] = -s * values[:, 0] + c * values[:, 1]
+        out[:, 1] = c * values[:, 1] - s * values[:, 0]
         return out
 
     def planar_to_world(
-        self, x_dot: ArrayLike, y_dot: ArrayLike, mean: np.ndarray, variance: np.ndarray | None = None
+        self, direction: tuple[np.ndarray, np.ndarray], mean: np.ndarray, variance: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """A prediction in this set's frame back to the world's: the mean (N, 3) (and any
-        other (N, 3) linear in it, e.g. d mean / d roll) rotated by R(theta), and the
-        variance (N, 3) of independent outputs, var_x = c^2 var_t + s^2 var_n, var_y = s^2
-        var_t + c^2 var_n (their sum, the planar total, is the frame's). Copies, or the
-        arrays themselves for the world frame."""
+        """A prediction in this set's frame back to the world's, ``direction`` as in
+        :meth:`planar_from_world`: the mean (N, 3) (and any other (N, 3) linear in it, e.g.
+        d mean / d roll) rotated by R(theta), and the variance (N, 3) of independent outputs,
+        var_x = c^2 var_t + s^2 var_n, var_y = s^2 var_t + c^2 var_n (their sum, the planar
+        total, is the frame's). Copies, or the arrays themselves for the world frame."""
         if self.planar_frame == "world":
             return mean, variance
-        c, s = _velocity_direction(x_dot, y_dot)
+        c, s = direction
         m = np.array(mean, dtype=np.float64)
         m[:, 0] = c * mean[:, 0] - s * mean[:, 1]
         m[:, 1] = s * mean[:, 0] + c * mean[:, 1]
@@ -210,9 +211,12 @@ FEATURE_SETS: dict[str, FeatureSet] = {
 DEFAULT_FEATURE_SET = CAUSAL
 
 
-def _velocity_direction(x_dot: ArrayLike, y_dot: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-    """(cos theta, sin theta) of the velocity's direction, (1, 0) at rest."""
-    vx, vy = np.asarray(x_dot, dtype=np.float64), np.asarray(y_dot, dtype=np.float64)
+def velocity_direction(x_dot: ArrayLike, y_dot: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """(cos theta, sin theta) of the velocity (x_dot, y_dot) [m/s], each (N,); (1, 0) at
+    rest. Computed once per query and shared by every rotation of it (the controller's loop
+    asks for one each cycle)."""
+    vx = np.atleast_1d(np.asarray(x_dot, dtype=np.float64))
+    vy = np.atleast_1d(np.asarray(y_dot, dtype=np.float64))
     v = np.hypot(vx, vy)
     moving = v > 1e-9
     safe = np.where(moving, v, 1.0)

@@ -49,6 +49,7 @@ import numpy as np
 
 from control.params import TruckParams
 from control.residual import ResidualPrediction, ResidualQuery
+from learning.features import velocity_direction
 
 # sigma / sigma_prior below which the learned mean counts in full, above which not at all
 DEFAULT_TRUST_RATIO = (0.3, 0.6)
@@ -155,9 +156,10 @@ class GPResidual:
             mean, droll = w * mean, w * droll
         var = np.atleast_2d(var) if variance else np.zeros_like(mean)
         if self.planar_frame != "world":
-            fs = self.predictor.feature_set
-            mean, var = fs.planar_to_world(query.x_dot, query.y_dot, mean, var)
-            droll, _ = fs.planar_to_world(query.x_dot, query.y_dot, droll)
+            fs, d = self.predictor.feature_set, velocity_direction(query.x_dot, query.y_dot)
+            mean, var = fs.planar_to_world(d, mean, var)
+            if roll_gradient:
+                droll, _ = fs.planar_to_world(d, droll)
         if self.rebase:
             shift, slope = self._shift_and_slope(query, roll_gradient)
             mean, droll = mean + shift, droll + slope
@@ -199,9 +201,9 @@ class GPResidual:
         if self.trust_ratio is not None:
             mean = self.trust_weight(var0) * mean
         if self.planar_frame != "world":  # every row in its own velocity's frame, the variance the state's
-            fs = self.predictor.feature_set
-            mean, _ = fs.planar_to_world(query.x_dot, query.y_dot, mean)
-            _, var0 = fs.planar_to_world(query.x_dot[:1], query.y_dot[:1], mean[:1], var0)
+            fs, (c, s) = self.predictor.feature_set, velocity_direction(query.x_dot, query.y_dot)
+            mean, _ = fs.planar_to_world((c, s), mean)
+            var0 = fs.planar_to_world((c[:1], s[:1]), mean[:1], var0)[1]
         if self.rebase:
             mean = mean + self._shift_and_slope(query, False)[0]
         var = np.repeat(var0, n, axis=0)

@@ -289,7 +289,10 @@ def _print_residual_sizes(ds: Any) -> None:
     """The nominal model, and per output the rms of the measured and the residual target."""
     rms = np.sqrt(np.mean(ds.targets**2, axis=0))
     measured = np.column_stack([ds.samples[c] for c in ds.target_names])
-    measured = ds.feature_set.planar_from_world(ds.samples["x_dot"], ds.samples["y_dot"], measured)
+    from learning.features import velocity_direction
+
+    direction = velocity_direction(ds.samples["x_dot"], ds.samples["y_dot"])
+    measured = ds.feature_set.planar_from_world(direction, measured)
     meas = np.sqrt(np.mean(measured**2, 0))
     print(f"nominal: {ds.nominal_variant}, {ds.nominal_params}")
     print(_frame_line(ds.feature_set))

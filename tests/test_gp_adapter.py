@@ -7,6 +7,7 @@ import pytest
 
 from control.residual import ResidualQuery
 from learning.dataset import synthetic_dataset
+from learning.features import velocity_direction
 from learning.gp import GPConfig, fit_dataset
 from learning.predictor import ResidualPredictor
 from scenarios.gp_adapter import GPResidual
@@ -152,7 +153,8 @@ def test_predict_along_is_the_state_s_prediction_with_the_mean_ahead() -> None:
     each = gp.predict(q, variance=True, roll_gradient=False)  # each row with its own trust
     w0 = gp.trust_weight(first.variance)[0]
     ahead = q.rows(slice(1, n))
-    raw, _ = gp.predictor.feature_set.planar_to_world(ahead.x_dot, ahead.y_dot, gp.predictor.mean(gp._features(ahead)))
+    direction = velocity_direction(ahead.x_dot, ahead.y_dot)
+    raw, _ = gp.predictor.feature_set.planar_to_world(direction, gp.predictor.mean(gp._features(ahead)))
     np.testing.assert_allclose(along.mean[1:], w0 * raw, rtol=1e-12, atol=1e-12)
     assert each.mean.shape == along.mean.shape
 
