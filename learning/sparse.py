@@ -20,8 +20,12 @@ L_u L_u^T = K_uu, V = L_u^-1 K_uf and A = I + V Lambda^-1 V^T = L_A L_A^T:
 
     a = L_u^-T A^-1 V Lambda^-1 t,   I - A^-1 = C C^T (A's eigenvectors),  R = C^T L_u^-1.
 
-A query costs three kernels of M points and two (M,)-products per output: all three outputs
-with their variances in ~0.1 ms at M = 250 (``python -m learning.bench``). Where the
+Only |R k| enters the variance, so R is stored as the upper-triangular T of its QR
+factorisation R = Q T (|R k| = |T k| for orthogonal Q): a triangular product reads half the
+numbers of a dense one, and the variance is memory bound (three dense (M, M) factors at
+M = 250 are 1.5 MB, more than this machine's 1.25 MB of L2 per core; the triangles fit).
+A query costs three kernels of M points, an (M,)-product for the mean and a triangular one
+for the variance per output (``python -m learning.bench`` gives the times). Where the
 inducing points explain the data (the Nystrom residual at them is ~0), mean and variance
 agree with the exact posterior; away from them FITC's variance grows back to the prior.
 """
@@ -31,7 +35,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, eigh, solve_triangular
+from scipy.linalg import blas, cho_solve, cholesky, eigh, qr, solve_triangular
 
 from learning.features import FeatureSet, get_feature_set
 from learning.gp import ResidualGP
@@ -47,11 +51,10 @@ from learning.predictor import (
 from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
-# M per output. On held-out twin excitation data M = 150 scores as the exact posterior
-# does (roll_dd error cut 60 against 58 %) at ~0.2 ms for 15 queries; in the twin's closed
-# loop it left 3 of 20 twin-obstacle runs short of the goal, M = 250 reached it, up to 6 s
-# later than the exact mean (docs/learning.md); the products grow as M^2
-DEFAULT_INDUCING = 250
+# M per output. The variance's triangular products grow as M^2 and a horizon batch of 15
+# stays under 0.2 ms at M = 200 (not at 250); on held-out twin data M = 150, 200 and 250
+# score the same (roll_dd cut and 2-sigma coverage, docs/learning.md)
+DEFAULT_INDUCING = 200
 
 
 def _kernel_unscaled(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -142,18 +145,18 @@ class SparsePredictor:
         m = self.n_inducing
         self._U = np.stack([x[self.inducing[o]] for o in range(3)])  # (3, M, d)
         self._a_s2 = np.empty((3, m))
-        self._R_s2: list[np.ndarray] = []
+        # T_o s2_o, upper triangular (M, M), Fortran order for BLAS dtrmv / dtrmm
+        self._T_s2: list[np.ndarray] = []
         for o in range(3):
             n2 = float(model.noise_variance[o] + model.jitter)
             a, r = fitc_factors(x, targets[o], self._U[o], w[o], float(self._s2[o]), n2)
             self._a_s2[o] = a * self._s2[o]  # folds s2 in: k_u = s2 e
-            # rows of R with 1 - 1/lambda_A ~ 0 (directions no data reach) add nothing
-            keep = np.sum(r * r, axis=1) > 1e-12 * np.max(np.sum(r * r, axis=1))
-            # float64: var = s2 - |R k|^2 cancels to the posterior variance, and R = C^T L_u^-1
-            # has entries far larger than |R k| where K_uu is ill-conditioned (close inducing
+            # float64: var = s2 - |T k|^2 cancels to the posterior variance, and T has
+            # entries far larger than |T k| where K_uu is ill-conditioned (close inducing
             # points): in single precision the round-off of the products alone moved a test
             # GP's variances by up to 100 % of their value
-            self._R_s2.append(np.ascontiguousarray(r[keep] * self._s2[o]))
+            t_tri = qr(r * self._s2[o], mode="r", check_finite=False)[0]
+            self._T_s2.append(np.asfortranarray(np.triu(t_tri)))
         # (3M, 2d + 1): row block o gives output o's kernel exponents, one product for all three
         self._A = kernel_exponent_rows([self._U[o] for o in range(3)], w)
         self._roll_jac = self.feature_set.roll_jacobian()
@@ -211,7 +214,7 @@ class SparsePredictor:
         n_q = E.shape[2]
         quad = np.empty((3, n_q))
         for o in range(3):  # one BLAS product per output (numpy's stacked matmul loops slowly)
-            q = self._R_s2[o] @ E[o]
+            q = blas.dtrmm(1.0, self._T_s2[o], E[o])
             quad[o] = np.einsum("mq,mq->q", q, q)
         var = np.maximum(self._s2[:, None] - quad, 0.0).T * self._var_scale
         if include_noise:
@@ -235,7 +238,7 @@ class SparsePredictor:
         mean = np.einsum("om,om->o", self._a_s2, e) * self._y_scale + self._y_mean
         quad = np.empty(3)
         for o in range(3):
-            q = self._R_s2[o] @ e[o]
+            q = blas.dtrmv(self._T_s2[o], e[o])
             quad[o] = q @ q
         var = np.maximum(self._s2 - quad, 0.0) * self._var_scale
         if include_noise:
@@ -261,7 +264,7 @@ class SparsePredictor:
         _, E = self._kernel(X)
         quad = np.empty(3)
         for o in range(3):
-            q = self._R_s2[o] @ E[o, :, 0]
+            q = blas.dtrmv(self._T_s2[o], E[o, :, 0])
             quad[o] = q @ q
         return self._mean(E), np.maximum(self._s2 - quad, 0.0) * self._var_scale
 

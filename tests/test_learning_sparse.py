@@ -102,3 +102,26 @@ def test_greedy_pivots_are_nested() -> None:
     m = fit_dataset(ds, GPConfig(max_points=200, holdout_fraction=0.0, seed=1)).model
     big, small = subset_factors(m, 80), subset_factors(m, 30)
     np.testing.assert_array_equal(big.idx[:, :30], small.idx)
+
+
+def test_triangular_factor_gives_the_dense_factors_variance(model: ResidualGP) -> None:
+    """The stored T (upper triangular, QR of R) gives |T k| = |R k|: the variance of the
+    module docstring's dense R, to round-off, at single and batched queries."""
+    from learning.sparse import _kernel_unscaled, fitc_factors
+
+    sp = SparsePredictor(model, n_inducing=50)
+    X = synthetic_dataset(30, 13).features
+    Z = (X - model.x_mean) / model.x_scale
+    got = sp.predict(X).variance
+    targets = sp._targets(model, np.ascontiguousarray(model.x_train), sp._w)
+    for o in range(3):
+        t_o = sp._T_s2[o]
+        assert np.allclose(t_o, np.triu(t_o))
+        s2 = float(model.signal_variance[o])
+        n2 = float(model.noise_variance[o] + model.jitter)
+        _, r = fitc_factors(model.x_train, targets[o], sp._U[o], sp._w[o], s2, n2)
+        k = s2 * _kernel_unscaled(sp._U[o], Z, sp._w[o])  # (M, n)
+        dense = (s2 - np.sum((r @ k) ** 2, axis=0)) * model.y_scale[o] ** 2
+        np.testing.assert_allclose(got[:, o], np.maximum(dense, 0.0), rtol=1e-8, atol=1e-10 * s2 * model.y_scale[o] ** 2)
+        one = np.array([sp.predict(x).variance[o] for x in X[:5]])  # dtrmv, not dtrmm
+        np.testing.assert_allclose(one, got[:5, o], rtol=1e-8, atol=1e-10 * s2 * model.y_scale[o] ** 2)
