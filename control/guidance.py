@@ -401,8 +401,11 @@ class Guidance:
 
     def _turns_now(self, obs: TruckState, lean_offset: float = 0.0) -> TurnSet:
         """The turn set plans use: on the band less ``planner.roll_margin`` each side, as this
-        truck turns (``_planning_band``), with the learned roll residual balanced at its edges
-        at this speed and heading (``control.turns``; the nominal one without a GP)."""
+        truck turns (``_planning_band``), with the learned roll residual and the planar drift
+        normal to the velocity in turns balanced at its edges, at this speed and heading
+        (``control.turns``; the nominal set without a GP). The drift is the one at this
+        heading: a plant whose drift turns with the heading (the paper's f_u) gets a set
+        that is right at the plan's start and re-planning keeps it current."""
         band = self._planning_band(lean_offset)
         if isinstance(self.residual, ZeroResidual):
             if band == self.plan_band:
@@ -418,10 +421,15 @@ class Guidance:
         q = ResidualQuery(
             np.full(n, v * c), np.full(n, v * s), edges, np.zeros(n), steer, np.full(n, v), np.zeros(n)
         )
-        mu = self.residual.predict(q, variance=False, roll_gradient=False).mean[:, 2]
+        mean = self.residual.predict(q, variance=False, roll_gradient=False).mean  # (2, 3)
+        mu = mean[:, 2]
+        # the planar mean normal to the velocity: the rollout cancels it with the yaw rate
+        # (u = v kappa - a_n / v), which the band bounds, so a path may ask only what is left
+        a_n = (-s * mean[:, 0] + c * mean[:, 1]) if self.cfg.learning.gp_planar else np.zeros(n)
         return two_wheel_turns(
-            self.p, band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1]))
-        )
+            self.p, band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1])),
+            (float(a_n[0]), float(a_n[1])),
+        )  # fmt: skip
 
     def _planner_for(self, turns: TurnSet, v_max: float) -> LatticePlanner:
         """A planner for ``turns`` and top speed ``v_max``, cached on the limits rounded to

@@ -6,9 +6,12 @@ K2 = m l_G / J_t, mu the learned roll residual), so the steady lateral accelerat
 
     a(phi) = v u = -g tan(phi) - mu(phi) / (K2 cos(phi))            [m/s^2]
 
-(left turns, a > 0, lean to the lifted side, phi < 0). The roll band [phi_lo, phi_hi] gives
+(left turns, a > 0, lean to the lifted side, phi < 0). A learnt planar residual a_n normal
+to the velocity (drift: tyre slip, a slope, the paper plant's f_u) moves the path by v u +
+a_n, and the yaw rate that cancels it comes out of the same roll band, so the path's lateral
+acceleration in a turn at phi is a(phi) + a_n. The roll band [phi_lo, phi_hi] gives
 the asymmetric band of lateral accelerations [-a_right, a_left] with
-a_left = a(phi_lo), a_right = -a(phi_hi), and at speed v the curvature band
+a_left = a(phi_lo) + a_n,lo, a_right = -a(phi_hi) - a_n,hi, and at speed v the curvature band
 
     kappa in [-a_right / v^2, a_left / v^2],
 
@@ -123,17 +126,24 @@ def two_wheel_turns(
     turns: TurnConfig,
     steering: SteeringConfig,
     roll_residual: tuple[float, float] = (0.0, 0.0),
+    lateral_residual: tuple[float, float] = (0.0, 0.0),
 ) -> TurnSet:
     """The turn set on two wheels for the roll ``band``; ``roll_residual`` = the learned roll
-    residual mu [rad/s^2] balanced at (band.lo, band.hi), (0, 0) without a GP. A residual
+    residual mu [rad/s^2] balanced at (band.lo, band.hi), (0, 0) without a GP;
+    ``lateral_residual`` = the learned planar residual normal to the velocity a_n [m/s^2]
+    (> 0 left) in those two turns. The path turns with v u + a_n (the yaw rate u turns the
+    velocity, a_n pushes it sideways: drift out of a turn is a_n < 0 in a left one), so the
+    limits are a_left = a(band.lo) + a_n,lo and a_right = -a(band.hi) - a_n,hi. A residual
     that would leave less than a tenth of the nominal turn on a side is not believed that far
     (the nominal BEM's tenth is kept): the planner must always be able to turn both ways.
     The residual only ever narrows the set: a plan the truck cannot follow costs more than a
     slower one, and where the GP is thin its mean at the band's edge is least sure."""
     a_lo_nom = lateral_accel_at_roll(p, band.lo)
     a_hi_nom = -lateral_accel_at_roll(p, band.hi)
-    a_left = min(max(lateral_accel_at_roll(p, band.lo, roll_residual[0]), 0.1 * a_lo_nom), a_lo_nom)
-    a_right = min(max(-lateral_accel_at_roll(p, band.hi, roll_residual[1]), 0.1 * a_hi_nom), a_hi_nom)
+    a_left_learnt = lateral_accel_at_roll(p, band.lo, roll_residual[0]) + lateral_residual[0]
+    a_right_learnt = -lateral_accel_at_roll(p, band.hi, roll_residual[1]) - lateral_residual[1]
+    a_left = min(max(a_left_learnt, 0.1 * a_lo_nom), a_lo_nom)
+    a_right = min(max(a_right_learnt, 0.1 * a_hi_nom), a_hi_nom)
     return TurnSet(
         a_left=a_left,
         a_right=a_right,

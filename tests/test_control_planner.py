@@ -110,6 +110,23 @@ def test_turn_set_is_the_bem_of_the_band_and_the_gp_only_narrows_it() -> None:
     assert four.a_left == pytest.approx(CFG.turns.four_wheel_lateral_fraction * P.gravity * math.tan(P.phi_g))
 
 
+def test_learnt_drift_narrows_the_turn_set_on_the_side_it_pushes_out_of() -> None:
+    """The path turns with v u + a_n: a drift out of a turn (a_n < 0 in a left one, > 0 in a
+    right one) takes its size off that side's limit; a drift into a turn is not believed
+    past the nominal set, and no drift leaves less than a tenth of a side."""
+    t = two_wheel_turns(P, BAND, CFG.turns, CFG.steering)
+    out = two_wheel_turns(P, BAND, CFG.turns, CFG.steering, (0.0, 0.0), (-0.3, 0.2))
+    assert out.a_left == pytest.approx(t.a_left - 0.3) and out.a_right == pytest.approx(t.a_right - 0.2)
+    into = two_wheel_turns(P, BAND, CFG.turns, CFG.steering, (0.0, 0.0), (0.3, -0.2))
+    assert into.a_left == pytest.approx(t.a_left) and into.a_right == pytest.approx(t.a_right)
+    huge = two_wheel_turns(P, BAND, CFG.turns, CFG.steering, (0.0, 0.0), (-50.0, 50.0))
+    assert huge.a_left == pytest.approx(0.1 * t.a_left) and huge.a_right == pytest.approx(0.1 * t.a_right)
+    # with the roll residual the two add: a truck that leans less and drifts out turns least
+    k2 = P.mass * P.l_g / P.roll_inertia
+    both = two_wheel_turns(P, BAND, CFG.turns, CFG.steering, (0.5, 0.0), (-0.3, 0.0))
+    assert both.a_left == pytest.approx(t.a_left - 0.5 / (k2 * math.cos(BAND.lo)) - 0.3)
+
+
 def test_usable_band_is_the_scenarios_inside_the_plants_stops() -> None:
     safety = SafetyConfig()
     stop = RollBand(-P.phi_g, math.radians(5.0))
