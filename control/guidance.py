@@ -46,6 +46,10 @@ from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
 Phase = Literal["four-wheel", "initiate", "balance"]
 
 LINE_TARGET_TOLERANCE = 1.0  # [m] a line's planning target is only a point to pass
+# the drift a turn set allows for is its mean over the headings a turn passes: the turns of
+# plans between obstacles and onto a goal are mostly within a quarter turn
+DRIFT_TURN = 0.5 * math.pi  # [rad]
+DRIFT_HEADINGS = 5  # headings sampled from 0 to DRIFT_TURN, both ends included
 GOAL_PLAN_FRACTION = 0.5  # a goal is planned to within this fraction of its tolerance
 ROLLOUT_WINDOW = 8  # path samples searched per predicted step (0.05 s of plan each)
 CHORD_CLEARANCE = 0.5  # [m] a line target past an obstacle's chord lies this much beyond it
@@ -402,33 +406,39 @@ class Guidance:
     def _turns_now(self, obs: TruckState, lean_offset: float = 0.0) -> TurnSet:
         """The turn set plans use: on the band less ``planner.roll_margin`` each side, as this
         truck turns (``_planning_band``), with the learned roll residual and the planar drift
-        normal to the velocity in turns balanced at its edges, at this speed and heading
-        (``control.turns``; the nominal set without a GP). The drift is the one at this
-        heading: a plant whose drift turns with the heading (the paper's f_u) gets a set
-        that is right at the plan's start and re-planning keeps it current."""
+        normal to the velocity in turns balanced at its edges at this speed (``control.turns``;
+        the nominal set without a GP): the roll residual at this heading, the drift averaged
+        over the headings of a quarter turn each way (``DRIFT_TURN``), since a plant's drift
+        may turn with the heading (the paper's f_u does) and the set holds for whole turns;
+        re-planning keeps both current."""
         band = self._planning_band(lean_offset)
         if isinstance(self.residual, ZeroResidual):
             if band == self.plan_band:
                 return self.plan_turns
             return two_wheel_turns(self.p, band, self.cfg.turns, self.cfg.steering)
         v = max(obs.speed, self.cfg.turns.min_speed_two_wheel)
-        edges = np.array([band.lo, band.hi])
+        # each edge's balanced turn at the headings a turn that way passes through, from the
+        # present one to a quarter turn on: left turns (band.lo) raise the heading
+        n_h = DRIFT_HEADINGS
+        turn = np.linspace(0.0, DRIFT_TURN, n_h)
+        yaws = np.concatenate([obs.yaw + turn, obs.yaw - turn])
+        edges = np.repeat([band.lo, band.hi], n_h)
         steer = np.arctan(
             -self.p.gravity * np.tan(edges) / (v * v) * self.p.wheelbase * np.cos(edges + self.p.phi_g)
         )
-        n = 2
-        c, s = math.cos(obs.yaw), math.sin(obs.yaw)
-        q = ResidualQuery(
-            np.full(n, v * c), np.full(n, v * s), edges, np.zeros(n), steer, np.full(n, v), np.zeros(n)
-        )
-        mean = self.residual.predict(q, variance=False, roll_gradient=False).mean  # (2, 3)
-        mu = mean[:, 2]
+        c, s = np.cos(yaws), np.sin(yaws)
+        n = 2 * n_h
+        q = ResidualQuery(v * c, v * s, edges, np.zeros(n), steer, np.full(n, v), np.zeros(n))
+        mean = self.residual.predict(q, variance=False, roll_gradient=False).mean  # (n, 3)
+        mu = mean[[0, n_h], 2]  # the roll residual balanced at each edge, at this heading
         # the planar mean normal to the velocity: the rollout cancels it with the yaw rate
-        # (u = v kappa - a_n / v), which the band bounds, so a path may ask only what is left
+        # (u = v kappa - a_n / v), which the band bounds, so a path may ask only what is left;
+        # a drift that turns with the heading (the paper plant's f_u) counts as its mean over
+        # the turn, not its value at the turn's first instant
         a_n = (-s * mean[:, 0] + c * mean[:, 1]) if self.cfg.learning.gp_planar else np.zeros(n)
         return two_wheel_turns(
             self.p, band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1])),
-            (float(a_n[0]), float(a_n[1])),
+            (float(a_n[:n_h].mean()), float(a_n[n_h:].mean())),
         )  # fmt: skip
 
     def _planner_for(self, turns: TurnSet, v_max: float) -> LatticePlanner:

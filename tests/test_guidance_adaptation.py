@@ -110,3 +110,57 @@ def test_the_ramp_barrier_arms_on_two_wheels_once_the_truck_is_clear_of_it() -> 
     assert not SafePlanner(P, CFG.with_fields("barriers", use_cbf=False), (), keep_out)._ramp_clear(
         st, at(9.0), "balance", 0.0
     )
+
+
+class _WorldDrift:
+    """A residual with no roll term and a planar drift fixed in the world's frame, the
+    acceleration w [m/s^2] (a slope or a wind): its part normal to the velocity turns with
+    the heading, as the paper plant's f_u does."""
+
+    name = "world-drift"
+
+    def __init__(self, w: tuple[float, float]) -> None:
+        self.w = np.array(w)
+
+    def predict(self, query, *, variance=True, roll_gradient=True):  # type: ignore[no-untyped-def]
+        from control.residual import ResidualPrediction
+
+        n = len(query)
+        mean = np.zeros((n, 3))
+        mean[:, :2] = self.w
+        return ResidualPrediction(mean, np.zeros((n, 3)), np.zeros((n, 3)))
+
+
+def test_the_turn_set_allows_for_a_heading_dependent_drift_over_the_turn_not_its_start() -> None:
+    """A drift w fixed in the world: normal to the velocity at heading psi it is
+    a_n(psi) = -w_x sin(psi) + w_y cos(psi). A left turn from psi passes psi .. psi + a quarter
+    turn, a right one psi .. psi - a quarter turn; each side loses the drift's mean over its
+    turn where that pushes out of it, and gains nothing where it pushes in."""
+    from control.guidance import DRIFT_HEADINGS, DRIFT_TURN
+
+    band = RollBand(math.radians(-10.0), math.radians(10.0))
+    w = (0.0, -0.4)  # pushes towards -y
+    g = Guidance(P, CFG, band, (), residual=_WorldDrift(w))
+    nominal = Guidance(P, CFG, band, ())._turns_now(_steady_turn(0.0, 2.0, 0.0, 0.0))
+    psi = np.linspace(0.0, DRIFT_TURN, DRIFT_HEADINGS)  # the headings the set samples
+
+    def mean_normal(headings: np.ndarray) -> float:
+        return float(np.mean(-w[0] * np.sin(headings) + w[1] * np.cos(headings)))
+
+    heading_x = _steady_turn(0.0, 2.0, 0.0, 0.0)  # yaw 0: the drift is to the truck's right
+    t = g._turns_now(heading_x)
+    # a left turn from yaw 0 turns the drift from fully against it to along-track
+    assert t.a_left == pytest.approx(nominal.a_left + mean_normal(psi), abs=1e-9)
+    assert mean_normal(psi) < -0.2
+    # a right turn from yaw 0: the drift pushes into it all the way, no credit
+    assert t.a_right == pytest.approx(nominal.a_right)
+    # heading +90 deg: the drift starts along-track and turns into a push into either turn
+    north = TruckState(0.0, 0.0, 0.0, math.pi / 2, 0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 2.0)
+    t90 = g._turns_now(north)
+    assert (t90.a_left, t90.a_right) == pytest.approx((nominal.a_left, nominal.a_right))
+    # heading 180 deg, the mirror of yaw 0: now the right turn is the one it pushes out of
+    west = TruckState(0.0, 0.0, 0.0, math.pi, 0.0, 0.0, 2.0, 0.0, 0.0, -2.0, 0.0)
+    t180 = g._turns_now(west)
+    assert t180.a_left == pytest.approx(nominal.a_left)
+    assert t180.a_right == pytest.approx(nominal.a_right - mean_normal(math.pi - psi), abs=1e-9)
+    assert t180.a_right == pytest.approx(t.a_left, abs=1e-9)
