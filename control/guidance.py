@@ -418,8 +418,10 @@ class Guidance:
             return two_wheel_turns(self.p, band, self.cfg.turns, self.cfg.steering)
         v = max(obs.speed, self.cfg.turns.min_speed_two_wheel)
         # each edge's balanced turn at the headings a turn that way passes through, from the
-        # present one to a quarter turn on: left turns (band.lo) raise the heading
-        n_h = DRIFT_HEADINGS
+        # present one to a quarter turn on (left turns, band.lo, raise the heading); without
+        # the planar mean only the present heading's roll residual is asked
+        planar = self.cfg.learning.gp_planar
+        n_h = DRIFT_HEADINGS if planar else 1
         turn = np.linspace(0.0, DRIFT_TURN, n_h)
         yaws = np.concatenate([obs.yaw + turn, obs.yaw - turn])
         edges = np.repeat([band.lo, band.hi], n_h)
@@ -431,11 +433,9 @@ class Guidance:
         q = ResidualQuery(v * c, v * s, edges, np.zeros(n), steer, np.full(n, v), np.zeros(n))
         mean = self.residual.predict(q, variance=False, roll_gradient=False).mean  # (n, 3)
         mu = mean[[0, n_h], 2]  # the roll residual balanced at each edge, at this heading
-        # the planar mean normal to the velocity: the rollout cancels it with the yaw rate
-        # (u = v kappa - a_n / v), which the band bounds, so a path may ask only what is left;
-        # a drift that turns with the heading (the paper plant's f_u) counts as its mean over
-        # the turn, not its value at the turn's first instant
-        a_n = (-s * mean[:, 0] + c * mean[:, 1]) if self.cfg.learning.gp_planar else np.zeros(n)
+        # the planar mean normal to the velocity: the rollout cancels it with a yaw rate the
+        # band bounds (u = v kappa - a_n / v), so a path may ask only what is left
+        a_n = (-s * mean[:, 0] + c * mean[:, 1]) if planar else np.zeros(n)
         return two_wheel_turns(
             self.p, band, self.cfg.turns, self.cfg.steering, (float(mu[0]), float(mu[1])),
             (float(a_n[:n_h].mean()), float(a_n[n_h:].mean())),

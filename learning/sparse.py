@@ -155,8 +155,8 @@ class SparsePredictor:
             # entries far larger than |T k| where K_uu is ill-conditioned (close inducing
             # points): in single precision the round-off of the products alone moved a test
             # GP's variances by up to 100 % of their value
-            t_tri = qr(r * self._s2[o], mode="r", check_finite=False)[0]
-            self._T_s2.append(np.asfortranarray(np.triu(t_tri)))
+            t_tri = qr(r * self._s2[o], mode="r", check_finite=False)[0]  # zeros below
+            self._T_s2.append(np.asfortranarray(t_tri))
         # (3M, 2d + 1): row block o gives output o's kernel exponents, one product for all three
         self._A = kernel_exponent_rows([self._U[o] for o in range(3)], w)
         self._roll_jac = self.feature_set.roll_jacobian()
@@ -184,6 +184,15 @@ class SparsePredictor:
 
     def _mean(self, E: np.ndarray) -> np.ndarray:
         return np.matmul(self._a_s2[:, None, :], E)[:, 0, :].T * self._y_scale + self._y_mean
+
+    def _latent_variance_one(self, e: np.ndarray) -> np.ndarray:
+        """Latent variance (3,) [physical units^2] of one query from its unscaled kernels e
+        (3, M): y_scale^2 (s2 - |T k|^2), a BLAS triangular matrix-vector product per output."""
+        quad = np.empty(3)
+        for o in range(3):
+            q = blas.dtrmv(self._T_s2[o], e[o])
+            quad[o] = q @ q
+        return np.maximum(self._s2 - quad, 0.0) * self._var_scale
 
     def _mean_grad(self, E: np.ndarray, Zq: np.ndarray) -> np.ndarray:
         """d mean / d features (n, 3, d)."""
@@ -236,11 +245,7 @@ class SparsePredictor:
         np.minimum(arg, 0.0, out=arg)
         e = np.exp(arg, out=arg).reshape(3, self.n_inducing)
         mean = np.einsum("om,om->o", self._a_s2, e) * self._y_scale + self._y_mean
-        quad = np.empty(3)
-        for o in range(3):
-            q = blas.dtrmv(self._T_s2[o], e[o])
-            quad[o] = q @ q
-        var = np.maximum(self._s2 - quad, 0.0) * self._var_scale
+        var = self._latent_variance_one(e)
         if include_noise:
             var = var + self.noise_variance
         return mean, var
@@ -262,11 +267,7 @@ class SparsePredictor:
         """(mean (n, 3), latent variance (3,) of query 0), one kernel evaluation."""
         X, _ = as_query_block(features, self.dim)
         _, E = self._kernel(X)
-        quad = np.empty(3)
-        for o in range(3):
-            q = blas.dtrmv(self._T_s2[o], E[o, :, 0])
-            quad[o] = q @ q
-        return self._mean(E), np.maximum(self._s2 - quad, 0.0) * self._var_scale
+        return self._mean(E), self._latent_variance_one(E[:, :, 0])
 
     def output_prediction(
         self, features: np.ndarray, output: int, *, variance: bool = True
