@@ -463,7 +463,10 @@ class Guidance:
         """A line's planning target: the point ``planner.line_lookahead_s`` x its speed past the
         truck's projection, and past the keep-out discs' chords of the line: chords closer
         together than that look-ahead count as one stretch, so the target never lies in a gap
-        between two obstacles that the truck could not turn into and out of. Returns the target
+        between two obstacles that the truck could not turn into and out of, nor in the
+        look-ahead before a stretch: a plan that ends there points the truck at the obstacle
+        with the room to go round it spent, and the estimate of the rest from that end
+        (``LatticePlanner.estimate_time``, blind to heading) does not see it. Returns the target
         and its arc length [m]."""
         u = ref.line_direction()
         lookahead = self.cfg.planner.line_lookahead_s * ref.speed
@@ -485,7 +488,7 @@ class Guidance:
             else:
                 stretches.append([lo, hi])
         for lo, hi in stretches:
-            if lo < ahead < hi + CHORD_CLEARANCE:
+            if lo - lookahead < ahead < hi + CHORD_CLEARANCE:
                 ahead = hi + CHORD_CLEARANCE
         return PlanTarget(ox + ahead * u[0], oy + ahead * u[1], LINE_TARGET_TOLERANCE), ahead
 

@@ -17,9 +17,11 @@ the two-wheel planner's estimate from the exit pose to the target -- is taken, a
 whose approach and lift stay out of the obstacles (if none does, among those that enter them
 least). Without a target the lift begins at once.
 
-A lift's turn varies from run to run (on the twin by ~22 deg, ``LiftModel.turn_spread``): an
-entry whose exit, turned one spread more or less, has no way to the target (it would come out
-heading into an obstacle at speed) is not taken while another candidate's has one.
+A lift's turn varies from run to run (on the twin by ~22 deg, ``LiftModel.turn_spread``):
+the best candidates are ranked by the two-wheel planner's time averaged over the exits turned
+one spread less, as the median, and one spread more, and an entry whose exit, turned one
+spread more or less, has no way to the target (it would come out heading into an obstacle at
+speed) is not taken while another candidate's has one.
 """
 
 from __future__ import annotations
@@ -239,10 +241,14 @@ def _refined(
     n_best: int,
 ) -> np.ndarray:  # fmt: skip
     """Candidates' totals: the ``n_best`` best by ``estimate`` whose exit the two-wheel planner
-    plans through, at ``base`` + that plan's time; the others inf. A candidate whose exit,
-    turned ``lift.turn_spread`` more or less, has no plan is passed over for the next one (at
-    most 3 ``n_best`` looked at); if none passes, the median-exit plans of the first
-    ``n_best`` stand, and if none of those has a plan either, the estimates."""
+    plans through, at ``base`` + that plan's time; the others inf. Where the lift's turn is
+    known to vary (``lift.turn_spread`` sigma > 0) the plan's time is its mean over the exits
+    turned -sigma, 0 and +sigma: an exit that is fast only if the lift turns as the median
+    does (one that needs a turn on the weak side, which a lift turned sigma more makes twice as
+    long) loses to one that is good whichever way the lift goes. A candidate with no plan from
+    one of those exits is passed over for the next one (at most 3 ``n_best`` looked at); if
+    none passes, the median-exit plans of the first ``n_best`` stand, and if none of those has
+    a plan either, the estimates."""
     order = [int(j) for j in np.argsort(estimate) if np.isfinite(estimate[j])]
     out = np.full(estimate.shape, np.inf)
     fallback: dict[int, float] = {}
@@ -254,10 +260,11 @@ def _refined(
             fallback[j] = t
         if not math.isfinite(t):
             continue
-        if lift.turn_spread > 0 and any(
-            not math.isfinite(refine(x, y, yaw + k * lift.turn_spread, lift.exit_speed)) for k in (-1.0, 1.0)
-        ):
-            continue
+        if lift.turn_spread > 0:
+            spread = [refine(x, y, yaw + k * lift.turn_spread, lift.exit_speed) for k in (-1.0, 1.0)]
+            if not all(math.isfinite(ts) for ts in spread):
+                continue
+            t = (t + sum(spread)) / 3.0
         out[j] = base[j] + t
         accepted += 1
         if accepted == n_best:

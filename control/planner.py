@@ -15,11 +15,14 @@ placed by a rigid transform; a batch of nodes is expanded at once with numpy.
 
 Search: weighted A* (f = g + w h) on time, with a closed set on a grid of (x, y, yaw, v_i,
 a_j). g is the planned time plus small penalties for lean and for passing close to an
-obstacle; h is the time of the shorter "turn at the limit, then straight" path to the
-target (``turn_then_straight_lengths``) at the node's speed or at the slowest one, or the
-shortest way round the obstacles (``DistanceField``), whichever is longer. Each new node also
-tries that path as an analytic "shot" (collision-checked, as in hybrid A*); a node
-``horizon_s`` into the plan ends it there instead, its heuristic standing in for the rest.
+obstacle; h is the time of the faster "turn at the limit, then straight" path to the
+target (``turn_then_straight_lengths``), turned at the node's speed or after braking to the
+slowest one and speeding up to the top speed on the straight, or of the shortest way round
+the obstacles (``DistanceField``), whichever is longer. Each new node also tries those paths
+as analytic "shots" (collision-checked, as in hybrid A*), and the one at its own speed
+throughout: a shot that cannot brake would make a fast truck's first plan a wide circle the
+search has no reason to improve on, since every node's h then overestimates by as much. A
+node ``horizon_s`` into the plan ends it there instead, its heuristic standing in for the rest.
 The best of these ends the search once no open node can beat it. Obstacles are discs the
 path's samples must stay out of. A search that runs out of its budget returns the path to
 the node with the best f (``reached`` False).
@@ -258,16 +261,21 @@ def _disc_arrays(discs: tuple[Disc, ...], speed: np.ndarray) -> tuple[np.ndarray
 def shot_is_clear(
     px: np.ndarray, py: np.ndarray, yaw: np.ndarray, s0: np.ndarray, turn: np.ndarray,
     radius: np.ndarray, side: float | np.ndarray, target: PlanTarget, discs: tuple[Disc, ...],
-    speed: np.ndarray,
+    speed: np.ndarray, speed_arc: np.ndarray | None = None, speed_last: np.ndarray | None = None,
 ) -> np.ndarray:  # fmt: skip
     """Whether the turn-then-straight paths (straight s0, arc of ``radius`` turning ``turn``
     [rad] to ``side``, straight to the target) stay out of every disc, in closed form: a
     segment's distance from a centre is that of the nearest point; an arc's is |D - R| when
-    the centre's direction lies within the swept angle, else that of the nearer end."""
+    the centre's direction lies within the swept angle, else that of the nearer end. The
+    discs' radii are taken at ``speed`` on the first straight, ``speed_arc`` on the arc and
+    ``speed_last`` on the last straight [m/s] (each defaults to ``speed``): the fastest each
+    piece goes."""
     if not discs:
         return np.ones(px.shape, dtype=bool)
-    dx, dy, dr = _disc_arrays(discs, speed)
-    r2 = dr * dr
+    dx, dy, dr_first = _disc_arrays(discs, speed)
+    r2_first = dr_first * dr_first
+    r2_arc = r2_first if speed_arc is None else _disc_arrays(discs, speed_arc)[2] ** 2
+    r2_last = r2_first if speed_last is None else _disc_arrays(discs, speed_last)[2] ** 2
     ch, sh = np.cos(yaw), np.sin(yaw)
     bx, by = px + s0 * ch, py + s0 * sh
     cx, cy = bx - side * radius * sh, by + side * radius * ch
@@ -276,15 +284,27 @@ def shot_is_clear(
     ex, ey = cx + radius * np.cos(theta_e), cy + radius * np.sin(theta_e)
     col = lambda a: a[:, None]  # noqa: E731
     px_, py_, bx_, by_, ex_, ey_, cx_, cy_ = map(col, (px, py, bx, by, ex, ey, cx, cy))
-    blocked = _segment_min_dist2(px_, py_, bx_, by_, dx, dy) < r2
-    blocked |= _segment_min_dist2(ex_, ey_, target.x, target.y, dx, dy) < r2
+    blocked = _segment_min_dist2(px_, py_, bx_, by_, dx, dy) < r2_first
+    blocked |= _segment_min_dist2(ex_, ey_, target.x, target.y, dx, dy) < r2_last
     qx, qy = dx - cx_, dy - cy_
     side_c = col(side) if isinstance(side, np.ndarray) else side
     within = np.mod(side_c * (np.arctan2(qy, qx) - col(theta_b)), 2.0 * np.pi) <= col(turn)
     ends = np.minimum((dx - bx_) ** 2 + (dy - by_) ** 2, (dx - ex_) ** 2 + (dy - ey_) ** 2)
     arc_d2 = np.where(within, (np.sqrt(qx * qx + qy * qy) - col(radius)) ** 2, ends)
-    blocked |= arc_d2 < r2
+    blocked |= arc_d2 < r2_arc
     return ~np.any(blocked, axis=1)
+
+
+def speed_up_time(length: np.ndarray, v0: np.ndarray, v_top: float, accel: float) -> np.ndarray:
+    """[s] to cover ``length`` [m] from speed ``v0`` [m/s], speeding up at ``accel`` [m/s^2]
+    to ``v_top`` and holding it (a v0 at or over v_top is held):
+        d_a = (v_top^2 - v0^2) / (2 a);  t = (v_top - v0) / a + (L - d_a) / v_top  if L >= d_a,
+        else t = (sqrt(v0^2 + 2 a L) - v0) / a."""
+    top = np.maximum(v_top, v0)
+    d_acc = (top * top - v0 * v0) / (2.0 * accel)
+    full = (top - v0) / accel + np.maximum(length - d_acc, 0.0) / np.maximum(top, 1e-3)
+    part = (np.sqrt(v0 * v0 + 2.0 * accel * np.maximum(length, 0.0)) - v0) / accel
+    return np.where(length >= d_acc, full, part)
 
 
 def around_discs_length(px: np.ndarray, py: np.ndarray, target: PlanTarget, discs: tuple[Disc, ...]) -> np.ndarray:
@@ -387,6 +407,7 @@ class LatticePlanner:
         self.table = PrimitiveTable.build(
             turns, speed_levels(turns.v_min, v_top, cfg.speed_step), cfg.primitive_s
         )
+        self.v_top = float(self.table.speeds[-1])
         self._field: DistanceField | None = None
         self._field_key: tuple[object, ...] | None = None
 
@@ -406,14 +427,21 @@ class LatticePlanner:
 
     # ------------------------------------------------------------------ helpers
     def _evaluate(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray,
-                  target: PlanTarget, discs: tuple[Disc, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
-        """Per node: the heuristic h [s], and the time [s] and side of the faster collision-free
-        shot at the node's own speed (inf if both sides are blocked).
+                  target: PlanTarget, discs: tuple[Disc, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """Per node: the heuristic h [s], and the time [s], side and speed profile of the
+        fastest collision-free shot (inf if every one is blocked).
 
-        h = min over v' in {v, v_min} of max(L_turn(v'), L_around) / v', with L_turn the shorter
-        "turn at the limit, then straight" length at speed v' (the truck cannot turn tighter than
-        at v_min) and L_around the shortest way round the discs that block the straight line
-        (``around_discs_length``): lengths no path of the truck beats."""
+        A shot is "turn at the limit, then straight" (``turn_then_straight_lengths``) with one
+        of three speed profiles: 0 holds the node's speed v; 1 turns at v
+        and then speeds up to the plan's top speed at ``accel_max``; 2 first brakes to v_min on
+        a straight at ``brake_max`` (d_b = (v^2 - v_min^2) / (2 b)), turns at v_min, where the
+        circle is (v / v_min)^2 smaller, and then speeds up. Discs are checked at each piece's
+        fastest speed.
+
+        h = min over profiles 1, 2 of max(T_profile, T_around), T_around the time to cover the
+        shortest way round the discs that block the straight line (``DistanceField`` or
+        ``around_discs_length``) speeding up from v: no path of the truck beats either (up to
+        the lateral-acceleration ramp, which the shots leave out)."""
         t = self.turns
         if self._field is not None:
             around = self._field(x, y)
@@ -423,27 +451,48 @@ class LatticePlanner:
         else:
             around = around_discs_length(x, y, target, discs)
         n = x.shape[0]
-        # four cases at once: (own speed, slowest speed) x (left, right)
+        acc, brake, v_top = t.accel_max, t.brake_max, self.v_top
+        # four geometries at once: (turn at v, brake to v_min and turn there) x (left, right)
         ones = np.ones(n)
         sides = np.concatenate([ones, -ones, ones, -ones])
-        vv = np.concatenate([v, v, np.full(n, t.v_min), np.full(n, t.v_min)])
+        v_min = np.full(n, t.v_min)
+        v_turn = np.concatenate([v, v, np.minimum(v_min, v), np.minimum(v_min, v)])
+        v_from = np.tile(v, 4)
+        d_brake = (v_from * v_from - v_turn * v_turn) / (2.0 * brake)
+        t_brake = (v_from - v_turn) / brake
         radius = np.where(
             sides > 0,
-            np.maximum(vv * vv / t.a_left, 1.0 / t.kappa_cap_left),
-            np.maximum(vv * vv / t.a_right, 1.0 / t.kappa_cap_right),
+            np.maximum(v_turn * v_turn / t.a_left, 1.0 / t.kappa_cap_left),
+            np.maximum(v_turn * v_turn / t.a_right, 1.0 / t.kappa_cap_right),
         )
-        x4, y4, yaw4 = np.tile(x, 4), np.tile(y, 4), np.tile(yaw, 4)
+        yaw4 = np.tile(yaw, 4)
+        x4 = np.tile(x, 4) + d_brake * np.cos(yaw4)
+        y4 = np.tile(y, 4) + d_brake * np.sin(yaw4)
         length, s0, turn = turn_then_straight_lengths(x4, y4, yaw4, target.x, target.y, radius, sides)
-        times = (np.maximum(length, np.tile(around, 4)) / vv).reshape(4, n)
-        h = np.min(times, axis=0)
-        own = slice(0, 2 * n)
-        clear = shot_is_clear(x4[own], y4[own], yaw4[own], s0[own], turn[own], radius[own], sides[own], target,
-                              discs, vv[own])  # fmt: skip
-        t_own = np.where(clear, length[own] / vv[own], np.inf).reshape(2, n)
-        left_better = t_own[0] <= t_own[1]
-        shot_t = np.where(left_better, t_own[0], t_own[1])
-        shot_side = np.where(left_better, 1.0, -1.0)
-        return h, shot_t, shot_side
+        bend = s0 + radius * turn
+        last = length - bend
+        t_speed_up = t_brake + bend / v_turn + speed_up_time(last, v_turn, v_top, acc)
+        t_around = speed_up_time(around, v, v_top, acc)
+        h = np.min(np.maximum(t_speed_up, np.tile(t_around, 4)).reshape(4, n), axis=0)
+        # the three profiles' shots, in blocks of (profile, side, node): profiles 0 and 1 share
+        # the geometry of the turn at v; profile 2 starts its first straight at the node
+        own, low = slice(0, 2 * n), slice(2 * n, 4 * n)
+        pick = lambda z_own, z_low: np.concatenate([z_own, z_own, z_low])  # noqa: E731
+        v2 = np.tile(v, 2)
+        top2 = np.maximum(v_top, v2)
+        clear = shot_is_clear(
+            pick(x4[own], np.tile(x, 2)), pick(y4[own], np.tile(y, 2)), pick(yaw4[own], yaw4[low]),
+            pick(s0[own], s0[low] + d_brake[low]), pick(turn[own], turn[low]), pick(radius[own], radius[low]),
+            pick(sides[own], sides[low]), target, discs,
+            np.tile(v2, 3), pick(v2, v_turn[low]), np.concatenate([v2, top2, top2]),
+        )  # fmt: skip
+        times = np.concatenate([length[own] / v2, t_speed_up[own], t_speed_up[low]])
+        times = np.where(clear, times, np.inf).reshape(6, n)  # rows: (profile, side)
+        k = np.argmin(times, axis=0)
+        shot_t = times[k, np.arange(n)]
+        shot_profile = (k // 2).astype(float)
+        shot_side = np.where(k % 2 == 0, 1.0, -1.0)
+        return h, shot_t, shot_side, shot_profile
 
     def estimate_time(self, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, v: np.ndarray,
                       target: PlanTarget, discs: tuple[Disc, ...]) -> np.ndarray:  # fmt: skip
@@ -457,15 +506,23 @@ class LatticePlanner:
         a_side, cap = (t.a_left, t.kappa_cap_left) if side > 0 else (t.a_right, t.kappa_cap_right)
         return np.maximum(v * v / a_side, 1.0 / cap)
 
-    def _shot_samples(self, x: float, y: float, yaw: float, v: float, side: float,
+    def _shot_samples(self, x: float, y: float, yaw: float, v: float, side: float, profile: int,
                       target: PlanTarget) -> dict[str, np.ndarray]:  # fmt: skip
-        """Samples (every ~0.1 s) of the shot from a node at speed ``v`` to ``side``."""
-        radius = float(self._shot_radius(np.array([v]), side)[0])
+        """Samples (every ~0.1 s of the turn's speed) of the shot from a node at speed ``v`` to
+        ``side`` with speed ``profile`` (``_evaluate``): the speed along the path is
+        sqrt(v^2 - 2 b s) while braking, the turn's speed on the arc, and min(sqrt(v_t^2 + 2 a s),
+        v_top) on the last straight when the profile speeds up."""
+        t = self.turns
+        v_turn = min(t.v_min, v) if profile == 2 else v
+        d_brake = (v * v - v_turn * v_turn) / (2.0 * t.brake_max)
+        radius = float(self._shot_radius(np.array([v_turn]), side)[0])
         arr = lambda z: np.array([z], dtype=float)  # noqa: E731
-        _, s0a, turna = turn_then_straight_lengths(arr(x), arr(y), arr(yaw), target.x, target.y, arr(radius), side)
-        s0, turn = float(s0a[0]), float(turna[0])
-        step = max(v * 0.1, 0.05)
         c, s = math.cos(yaw), math.sin(yaw)
+        _, s0a, turna = turn_then_straight_lengths(
+            arr(x + d_brake * c), arr(y + d_brake * s), arr(yaw), target.x, target.y, arr(radius), side
+        )  # fmt: skip
+        s0, turn = float(s0a[0]) + d_brake, float(turna[0])
+        step = max(v_turn * 0.1, 0.05)
         bx, by = x + s0 * c, y + s0 * s
         cx, cy = bx - side * radius * s, by + side * radius * c
         eyaw = yaw + side * turn
@@ -482,7 +539,13 @@ class LatticePlanner:
         py = np.concatenate([y + d0 * s, cy - side * radius * np.cos(th), ey + dr * se])
         pyaw = np.concatenate([np.full(n0, yaw), th, np.full(nr, eyaw)])
         pk = np.concatenate([np.zeros(n0), np.full(na, side / radius), np.zeros(nr)])
-        return {"x": px, "y": py, "yaw": pyaw, "kappa": pk, "v": np.full(len(px), v)}
+        v_first = np.sqrt(np.maximum(v * v - 2.0 * t.brake_max * d0, v_turn * v_turn))
+        if profile == 0:
+            v_last = np.full(nr, v)
+        else:
+            v_last = np.minimum(np.sqrt(v_turn * v_turn + 2.0 * t.accel_max * dr), max(self.v_top, v_turn))
+        pv = np.concatenate([v_first, np.full(na, v_turn), v_last])
+        return {"x": px, "y": py, "yaw": pyaw, "kappa": pk, "v": pv}
 
     @staticmethod
     def _near_cost(px: np.ndarray, py: np.ndarray, pv: np.ndarray, discs: tuple[Disc, ...], duration: float) -> tuple[np.ndarray, np.ndarray]:
@@ -564,14 +627,14 @@ class LatticePlanner:
         nx[0], ny[0], nyaw[0] = start.x, start.y, start.yaw
         open_heap: list[tuple[float, int, int]] = []
         closed: dict[tuple[int, ...], float] = {}
-        best: tuple[float, int, float] = (math.inf, -1, 1.0)  # (cost, node, shot side)
+        best: tuple[float, int, float, int] = (math.inf, -1, 1.0, 0)  # (cost, node, shot side, shot profile)
         best_partial: tuple[float, int] = (math.inf, 0)
 
         def admit(idx: np.ndarray) -> None:
             """Shoot from the new nodes, then push the ones not dominated in the closed set."""
             nonlocal best, best_partial
             v = tb.speeds[nvi[idx]]
-            h, t_shot, side = self._evaluate(nx[idx], ny[idx], nyaw[idx], v, target, discs)
+            h, t_shot, side, profile = self._evaluate(nx[idx], ny[idx], nyaw[idx], v, target, discs)
             beyond = ng[idx] >= cfg.horizon_s
             # a shot ends at the target; a node past the horizon ends the plan there, the
             # heuristic standing in for the rest (side 0: no shot)
@@ -579,7 +642,7 @@ class LatticePlanner:
             side = np.where(beyond & ~(t_shot <= h * 1.0001), 0.0, side)
             j_best = int(np.argmin(total))
             if total[j_best] < best[0]:
-                best = (float(total[j_best]), int(idx[j_best]), float(side[j_best]))
+                best = (float(total[j_best]), int(idx[j_best]), float(side[j_best]), int(profile[j_best]))
             f_all = np.where(beyond, np.inf, ng[idx] + w * h)
             keys = np.stack(
                 [
@@ -625,12 +688,12 @@ class LatticePlanner:
         count += n_root
         # the root itself may already see the target (when it is not turning hard)
         if abs(a0) < 0.25 * min(tset.a_left, tset.a_right):
-            _, t0_shot, side0 = self._evaluate(
+            _, t0_shot, side0, profile0 = self._evaluate(
                 np.array([start.x]), np.array([start.y]), np.array([start.yaw]),
                 np.array([max(v0, tset.v_min)]), target, discs,
             )  # fmt: skip
             if t0_shot[0] < best[0]:
-                best = (float(t0_shot[0]), 0, float(side0[0]))
+                best = (float(t0_shot[0]), 0, float(side0[0]), int(profile0[0]))
         if n_root:
             admit(idx)
 
@@ -680,7 +743,7 @@ class LatticePlanner:
         if reached and best[2] != 0.0:
             v_end = float(tb.speeds[nvi[end_node]]) if end_node > 0 else max(v0, tset.v_min)
             shot = self._shot_samples(float(nx[end_node]), float(ny[end_node]),
-                                      float(nyaw[end_node]), v_end, best[2], target)  # fmt: skip
+                                      float(nyaw[end_node]), v_end, best[2], best[3], target)  # fmt: skip
         cost = best[0] if reached else float(ng[end_node])
         path = self._assemble(end_node, shot, start, parent, prim, root_samples, nx, ny, nyaw)
         return PlannedPath.from_arrays(

@@ -162,3 +162,45 @@ def test_planner_config_budget_is_respected() -> None:
     start, target, discs = CASES[3]
     path = pl.plan(0.0, start, target, discs)
     assert path.expansions <= 12 + 12  # one batch past the budget at most
+
+
+def test_speed_up_time_matches_driving_it() -> None:
+    """``speed_up_time`` against integrating v' = a (up to v_top) over the distance."""
+    from control.planner import speed_up_time
+
+    for length, v0, top in ((2.0, 1.5, 3.3), (30.0, 1.5, 3.3), (10.0, 3.3, 3.3), (5.0, 4.0, 3.3)):
+        dt, s, v, t = 1e-4, 0.0, v0, 0.0
+        while s < length:
+            v = min(v + 1.5 * dt, max(top, v0))
+            s += v * dt
+            t += dt
+        got = float(speed_up_time(np.array([length]), np.array([v0]), top, 1.5)[0])
+        assert got == pytest.approx(t, abs=2e-3)
+
+
+def test_plan_speeds_change_within_the_braking_and_acceleration_limits() -> None:
+    for start, target, discs in CASES:
+        _, path = _plan(start, target, discs, band=TWIN_BAND)
+        dv = np.diff(np.array(path.v)) / path.dt
+        assert dv.max() <= CFG.turns.accel_max * 1.05 + 1e-6
+        assert dv.min() >= -CFG.turns.brake_max * 1.05 - 1e-6
+
+
+def test_a_fast_truck_brakes_into_a_turn_on_its_weak_side() -> None:
+    """A goal 34 deg to the right of a truck at 3.3 m/s next to a training wheel: the right
+    circle at that speed (v^2 / a_right, ~21 m) holds the goal, the left way is a 320 deg
+    loop. The plan brakes, turns right, and is faster than the best path at constant speed."""
+    start, target = PlanStart(0.0, 0.0, 0.0, 3.3), PlanTarget(12.0, -8.0, 0.5)
+    pl, path = _plan(start, target, band=TWIN_BAND)
+    assert path.reached
+    assert min(path.v) < 2.0
+    heading = np.unwrap(np.array(path.yaw))
+    assert heading.max() < 0.2  # no left loop
+    t = pl.turns
+    a = lambda z: np.array([z])  # noqa: E731
+    constant = min(
+        float(turn_then_straight_lengths(a(0.0), a(0.0), a(0.0), target.x, target.y,
+                                         a(max(3.3**2 / acc, 1.0 / cap)), side)[0][0]) / 3.3
+        for side, acc, cap in ((1.0, t.a_left, t.kappa_cap_left), (-1.0, t.a_right, t.kappa_cap_right))
+    )  # fmt: skip
+    assert path.duration < constant

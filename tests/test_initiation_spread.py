@@ -1,5 +1,6 @@
 """The sharp-turn approach allows for the lift's spread: an entry whose exit, turned one
-spread more or less, has no way to the target is passed over for one whose exits all have."""
+spread more or less, has no way to the target is passed over for one whose exits all have,
+and entries are ranked by their time averaged over the spread."""
 
 from __future__ import annotations
 
@@ -37,6 +38,25 @@ def test_spread_passes_over_an_exit_that_turned_more_has_no_way() -> None:
     assert not math.isfinite(spread[0]) and int(np.argmin(spread)) == 1
     assert math.isfinite(spread[1]) and math.isfinite(spread[2])
     assert not math.isfinite(spread[3])  # never a candidate (blocked approach)
+
+
+def test_spread_ranks_by_the_mean_over_the_lifts_turn() -> None:
+    """Candidate 0 is fastest if the lift turns as the median does and slow if it turns one
+    spread more (its exit then needs a long turn on the weak side); candidate 1 is a little
+    slower at the median and the same either way. With the spread known, 1 is taken."""
+    estimate = np.array([1.0, 2.0])
+    z = np.zeros(2)
+    exit_yaw = np.array([0.0, 2.0])
+
+    def refine(x: float, y: float, yaw: float, v: float) -> float:
+        if yaw < 1.0:  # candidate 0's exits
+            return 12.0 if yaw > 0.1 else 5.0
+        return 6.0
+
+    assert int(np.argmin(_refined(estimate, z, z, z, exit_yaw, LIFT, refine, 2))) == 0
+    spread = _refined(estimate, z, z, z, exit_yaw, replace(LIFT, turn_spread=0.3), refine, 2)
+    assert int(np.argmin(spread)) == 1
+    assert spread[0] == (5.0 + 5.0 + 12.0) / 3.0 and spread[1] == 6.0
 
 
 def test_spread_falls_back_to_the_median_exits_when_none_passes() -> None:
