@@ -501,7 +501,11 @@ class Guidance:
         point = None
         if gs.path is not None:
             point = gs.path.locate(obs.x, obs.y, obs.yaw, gs.path_index)
-            off = abs(point.offset) > pc.replan_offset or abs(point.yaw_error) > pc.replan_heading
+            # a truck further off its plan than a goal's tolerance cannot count on that plan to
+            # reach the goal: the follower closes an offset in ~1 / follow_bandwidth, and a plan
+            # made from where the truck is has none to close
+            limit = min(pc.replan_offset, ref.tolerance) if ref.kind == "goal" else pc.replan_offset
+            off = abs(point.offset) > limit or abs(point.yaw_error) > pc.replan_heading
         if not (due or off):
             return gs, False, 0.0
         turns = self._turns_now(obs, gs.lean_offset)

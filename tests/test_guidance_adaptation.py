@@ -164,3 +164,25 @@ def test_the_turn_set_allows_for_a_heading_dependent_drift_over_the_turn_not_its
     assert t180.a_left == pytest.approx(nominal.a_left)
     assert t180.a_right == pytest.approx(nominal.a_right - mean_normal(math.pi - psi), abs=1e-9)
     assert t180.a_right == pytest.approx(t.a_left, abs=1e-9)
+
+
+def test_a_truck_further_off_its_plan_than_the_goals_tolerance_replans() -> None:
+    """Between re-planning times, a plan is made again at once when the truck is
+    ``replan_offset`` off it, or, on the way to a goal, further off than the goal's tolerance:
+    a plan made from where the truck is has no offset left to close."""
+    from control.paths import PlannedPath
+    from control.types import Reference
+
+    g = Guidance(P, CFG, RollBand(math.radians(-10.0), math.radians(10.0)), ())
+    xs = np.linspace(0.0, 20.0, 101)
+    plan = PlannedPath.from_arrays(0.0, 20.0 / 3.0 / 100, xs, 0 * xs, 0 * xs, 0 * xs, np.full(101, 3.0),
+                                   reached=True, cost=20.0 / 3.0)  # fmt: skip
+    gs = GuidanceState(phase="balance", path=plan, replan_at=math.inf)
+    obs = TruckState(1.0, 5.0, 0.6, 0.0, 0.0, 0.0, 3.0, 0.0, 0.0, 3.0, 0.0)  # 0.6 m off the plan
+    assert 0.6 < CFG.planner.replan_offset
+    tight = Reference("goal", 3.0, goal=(20.0, 0.0), tolerance=0.5)
+    loose = Reference("goal", 3.0, goal=(20.0, 0.0), tolerance=1.0)
+    new, replanned, _ = g._maybe_replan(gs, obs, tight)
+    assert replanned and new.path is not plan and math.hypot(new.path.x[0] - 5.0, new.path.y[0] - 0.6) < 1e-6
+    same, replanned, _ = g._maybe_replan(gs, obs, loose)
+    assert not replanned and same.path is plan
