@@ -28,8 +28,9 @@ Cost (least squares, the paper's W1, W2 on chi = [x, y, roll, x_dot, y_dot, roll
 Constraints:
     obstacle HOCBF at each step:  psi_i(s_k, u_k) >= -s_ik,  s_ik >= 0 (``hocbf_rows``),
     BEM roll band: roll_min <= atan(-v u_yaw,k / g) <= roll_max  (bounds on u_yaw,k),
-    speed band: -speed_band - brake_band <= u_v,k - u_v,nom,k <= speed_band  (the paper holds
-        v constant; brake_band lets a barrier slow the truck down),
+    speed band: min(u_v,nom,k, 0) - speed_band - brake_band <= u_v,k <= u_v,nom,k + speed_band
+        (the paper holds v constant; brake_band lets a barrier slow the truck down, from
+        holding the speed where the speed loop would speed up),
     plan rate: |u_yaw,k - u_yaw,k-1| <= u_yaw_step_max (u_yaw,-1 = last cycle's plan).
 """
 
@@ -457,7 +458,10 @@ def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
     v = np.maximum(np.hypot(s_bar[:h, 2], s_bar[:h, 3]), 0.1)
     lb = np.zeros(n_var)
     ub = np.full(n_var, np.inf)
-    lb[0:n_u:2] = pr.u_nom[:, 0] - pr.speed_band - pr.brake_band
+    # braking room below the speed loop's u_v, or below holding the speed where that loop
+    # speeds up: a truck the barriers hold far below the guidance's speed has a large u_v,nom,
+    # and room measured from it alone would leave the barriers no braking at all
+    lb[0:n_u:2] = np.minimum(pr.u_nom[:, 0], 0.0) - pr.speed_band - pr.brake_band
     ub[0:n_u:2] = pr.u_nom[:, 0] + pr.speed_band
     lb[1:n_u:2] = -g * math.tan(pr.roll_band[1]) / v
     ub[1:n_u:2] = -g * math.tan(pr.roll_band[0]) / v

@@ -186,3 +186,34 @@ def test_a_truck_further_off_its_plan_than_the_goals_tolerance_replans() -> None
     assert replanned and new.path is not plan and math.hypot(new.path.x[0] - 5.0, new.path.y[0] - 0.6) < 1e-6
     same, replanned, _ = g._maybe_replan(gs, obs, loose)
     assert not replanned and same.path is plan
+
+
+def test_a_barrier_brakes_a_truck_it_holds_far_below_the_guidance_speed() -> None:
+    """A truck crawling at 0.5 m/s, 0.5 m short of an obstacle's keep-out ring, while guidance
+    asks 2.6 m/s: the speed loop's u_v,nom = k (2.6 - 0.5) is past every braking band, so room
+    measured from it alone leaves the barrier nothing (the truck would creep on into the
+    obstacle); the barrier brakes it anyway (its speed command falls below the speed it is
+    going), and with no obstacle it speeds up."""
+    from dataclasses import replace
+
+    from control.guidance import GuidanceOutput
+    from control.safe_planner import SafePlanner
+    from control.types import Obstacle
+
+    h = CFG.mpc.horizon
+    v, v_guid, k = 0.5, 2.6, CFG.guidance.speed_gain
+    obs = TruckState(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, v, 0.0, 0.0, v, 0.0)
+    band = RollBand(math.radians(-10.0), math.radians(3.5))
+    u_nom = np.column_stack([np.full(h, k * (v_guid - v)), np.zeros(h)])
+    chi_d = np.array([[v * CFG.dt * (i + 1), 0.0, 0.0, v, 0.0, 0.0] for i in range(h)])
+    g = GuidanceOutput("balance", v_guid, u_nom, chi_d, band)
+    ahead = Obstacle(1.5, 0.0, 0.75, buffer=0.25)  # the keep-out ring: 1 m round (1.5, 0)
+
+    def command(obstacles: tuple[Obstacle, ...]) -> float:
+        sp = SafePlanner(P, CFG, obstacles)
+        st = replace(sp.reset(), speed_cmd=v)  # last cycle's command: the speed it holds
+        out, _ = sp.step(st, obs, g, np.zeros((h, 3)), 0.0, 0.0, 0.0)
+        return out.speed_cmd
+
+    assert command((ahead,)) < v
+    assert command(()) > v
