@@ -406,6 +406,14 @@ def hocbf_rows(
     return lin.h, lin.value, grad.transpose(1, 0, 2)
 
 
+def speed_input_floor(u_v_nom: np.ndarray | float, room: float) -> np.ndarray | float:
+    """[m/s^2] The lowest u_v the barriers may plan: ``room`` below the speed loop's u_v,nom,
+    or below holding the speed (u_v = 0) where that loop speeds up. A truck the barriers hold
+    far below the guidance's speed has a large u_v,nom = k (v_cmd - v), and room measured from
+    it alone would leave the barriers no braking at all."""
+    return np.minimum(u_v_nom, 0.0) - room
+
+
 def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
     """Assemble the condensed QP (module docstring) and its linearisation.
 
@@ -458,10 +466,7 @@ def build_mpc_qp(problem: MpcProblem) -> tuple[QPData, MpcLinearization]:
     v = np.maximum(np.hypot(s_bar[:h, 2], s_bar[:h, 3]), 0.1)
     lb = np.zeros(n_var)
     ub = np.full(n_var, np.inf)
-    # braking room below the speed loop's u_v, or below holding the speed where that loop
-    # speeds up: a truck the barriers hold far below the guidance's speed has a large u_v,nom,
-    # and room measured from it alone would leave the barriers no braking at all
-    lb[0:n_u:2] = np.minimum(pr.u_nom[:, 0], 0.0) - pr.speed_band - pr.brake_band
+    lb[0:n_u:2] = speed_input_floor(pr.u_nom[:, 0], pr.speed_band + pr.brake_band)
     ub[0:n_u:2] = pr.u_nom[:, 0] + pr.speed_band
     lb[1:n_u:2] = -g * math.tan(pr.roll_band[1]) / v
     ub[1:n_u:2] = -g * math.tan(pr.roll_band[0]) / v

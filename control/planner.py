@@ -251,11 +251,20 @@ def _segment_min_dist2(ax: np.ndarray, ay: np.ndarray, bx: np.ndarray, by: np.nd
     return ex * ex + ey * ey
 
 
+def _disc_table(discs: tuple[Disc, ...]) -> np.ndarray:
+    """(M, 5) rows x, y, r, speed_coef, extra of the discs."""
+    return np.array([(d.x, d.y, d.r, d.speed_coef, d.extra) for d in discs], dtype=float).reshape(-1, 5)
+
+
+def _disc_radii(table: np.ndarray, speed: np.ndarray) -> np.ndarray:
+    """Radii (N, M) of the discs of ``table`` at the speeds (N,) (``Disc.radius``)."""
+    return np.sqrt(table[None, :, 2] ** 2 + table[None, :, 3] * speed[:, None] ** 2) + table[None, :, 4]
+
+
 def _disc_arrays(discs: tuple[Disc, ...], speed: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Disc centres (1, M) and radii at the speeds (N, 1) -> (N, M), for broadcasting."""
-    a = np.array([(d.x, d.y, d.r, d.speed_coef, d.extra) for d in discs], dtype=float).reshape(-1, 5)
-    r = np.sqrt(a[None, :, 2] ** 2 + a[None, :, 3] * speed[:, None] ** 2) + a[None, :, 4]
-    return a[None, :, 0], a[None, :, 1], r
+    a = _disc_table(discs)
+    return a[None, :, 0], a[None, :, 1], _disc_radii(a, speed)
 
 
 def shot_is_clear(
@@ -272,10 +281,11 @@ def shot_is_clear(
     piece goes."""
     if not discs:
         return np.ones(px.shape, dtype=bool)
-    dx, dy, dr_first = _disc_arrays(discs, speed)
-    r2_first = dr_first * dr_first
-    r2_arc = r2_first if speed_arc is None else _disc_arrays(discs, speed_arc)[2] ** 2
-    r2_last = r2_first if speed_last is None else _disc_arrays(discs, speed_last)[2] ** 2
+    table = _disc_table(discs)
+    dx, dy = table[None, :, 0], table[None, :, 1]
+    r2_first = _disc_radii(table, speed) ** 2
+    r2_arc = r2_first if speed_arc is None else _disc_radii(table, speed_arc) ** 2
+    r2_last = r2_first if speed_last is None else _disc_radii(table, speed_last) ** 2
     ch, sh = np.cos(yaw), np.sin(yaw)
     bx, by = px + s0 * ch, py + s0 * sh
     cx, cy = bx - side * radius * sh, by + side * radius * ch

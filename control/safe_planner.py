@@ -9,8 +9,9 @@ one more obstacle from the first cycle on two wheels that the truck is clear of 
 then the truck is on it or has just left it (inside its disc, where no barrier can hold),
 and once its barrier holds it holds for good (forward invariance). Its row joins the QP then,
 a second solver built for the one more obstacle. The planned u_v may fall up to ``brake_band``
-below the speed loop's (below holding the speed, where that loop speeds up), and
-``emergency_brake_band`` further where the barriers' certificate needs it; that braking is applied to the speed command (v_cmd + (u_v - u_v,nom) /
+below the speed loop's (below holding the speed, where that loop speeds up:
+``control.mpc.speed_input_floor``), and ``emergency_brake_band`` further where the barriers'
+certificate needs it; that braking is applied to the speed command (v_cmd + (u_v - u_v,nom) /
 speed_gain), within the braking limit (raised by the emergency band when it is used), so a
 barrier can slow the truck where no turn clears.
 """
@@ -33,6 +34,7 @@ from control.mpc import (
     build_mpc_qp,
     kinematic_turn_model,
     mpc_shape,
+    speed_input_floor,
 )
 from control.params import TruckParams
 from control.qp import SOLUTION_STATUSES, QPSolver, make_qp_solver
@@ -201,10 +203,8 @@ class SafePlanner:
                 data.G, data.h, plan, slacks, u_nom, mc.speed_band + mc.brake_band, n_rows
             )  # fmt: skip
             room = mc.speed_band + mc.brake_band + (mc.emergency_brake_band if emergency else 0.0)
-            # the room is below holding the speed where the speed loop speeds up (the MPC's
-            # bound): a barrier holding the truck far below the guidance's speed can stop it
-            room_below_nominal = room + max(float(u_nom[0, 0]), 0.0)
-            brake = min(max(float(plan[0, 0] - u_nom[0, 0]), -room_below_nominal), 0.0) / cfg.guidance.speed_gain
+            u_v_floor = float(speed_input_floor(float(u_nom[0, 0]), room))  # the MPC's own bound
+            brake = min(max(float(plan[0, 0]), u_v_floor) - float(u_nom[0, 0]), 0.0) / cfg.guidance.speed_gain
             if brake < 0:
                 prev = st.speed_cmd if st.speed_cmd is not None else speed_cmd
                 limit = cfg.turns.brake_max + (mc.emergency_brake_band if emergency else 0.0)

@@ -119,7 +119,7 @@ def _reference_qp(pr: MpcProblem) -> dict[str, np.ndarray]:
     lb, ub = np.zeros(n_var), np.full(n_var, np.inf)
     for k in range(h):
         v = max(math.hypot(s_bar[k][2], s_bar[k][3]), 0.1)
-        lb[2 * k] = min(pr.u_nom[k, 0], 0.0) - pr.speed_band - pr.brake_band
+        lb[2 * k] = min(pr.u_nom[k, 0], 0.0) - pr.speed_band - pr.brake_band  # (speed_input_floor)
         ub[2 * k] = pr.u_nom[k, 0] + pr.speed_band
         lb[2 * k + 1] = -pr.roll_model.gravity * math.tan(pr.roll_band[1]) / v
         ub[2 * k + 1] = -pr.roll_model.gravity * math.tan(pr.roll_band[0]) / v
