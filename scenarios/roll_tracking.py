@@ -12,7 +12,24 @@ roll - BEM target [deg] on the rows of ``summary.json``'s ``roll_tracking_rms_de
   part the rest. A model error the GP could remove shows as a slow error at a steady state;
   the roll law's own transients and limit cycles as a fast one;
 * moving target or not: the rows where the target moves faster than ``MOVING_TARGET_DEG_S``
-  (the roll law trails a moving target by about kd / kp whatever the model) and the others.
+  (the roll law trails a moving target by about kd / kp whatever the model) and the others;
+* by cause (``cause_split``; needs the true state, the GP's roll mean, the law's and the
+  applied yaw rates, and ``summary.json``'s kp, kd): the roll law (eq 21, no target
+  feed-forward) makes e = roll - roll_e obey
+
+      e_dd + kd e_dot + kp e = d_model + d_steer + d_target,
+      d_model  = roll_dd - f_roll - g_roll r - mu_GP       (what a better model would remove),
+      d_steer  = g_roll (r - u_law)                        (the yaw rate the truck made against
+                                                            the law's: filter, servo, tyres),
+      d_target = -kd roll_e_dot - roll_e_dd                (the target's own motion),
+
+  in the law's frame: the observed roll and its rate (the metric's roll, and the law's),
+  roll_dd their change, r the yaw rate the truck made and f_roll, g_roll the controller's
+  nominal model at the observed roll (a calibration error or a sensor delay lands in
+  d_model: a model could learn it). The error is linear in the three, so each one's share is the
+  rms of its own response (zero start at the first tracked row; the start's response is
+  a fourth part), and what the sum leaves of e is reported beside them. Only ``d_model`` is
+  error a model correction can take off.
 
 Per case (the run folder's name less its ``-sN`` seed): runs, and the means over them of the
 rms of e, of its slow and fast parts, the share of moving-target rows, and the rms of e in
@@ -28,10 +45,13 @@ from typing import Any
 
 import numpy as np
 from scipy.ndimage import uniform_filter1d
+from scipy.signal import cont2discrete
 
+from control.params import TruckParams
 from scenarios import results
 from scenarios.folder_tool import fmt, folder_tool_main, print_table
 from scenarios.metrics import roll_tracking_rows
+from scenarios.runner import nominal_params
 
 SLOW_WINDOW_S = 1.0  # [s] the slow part's averaging window (the law's settling is ~0.5 s)
 MOVING_TARGET_DEG_S = 5.0  # [deg/s] a target moving faster than this is "moving"
@@ -60,13 +80,75 @@ def run_split(trajectory: dict[str, np.ndarray]) -> dict[str, float] | None:
     }  # fmt: skip
 
 
-def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
-    """One row per case under ``sweep_dir`` (module docstring)."""
-    groups: dict[str, list[dict[str, float]]] = {}
+CAUSE_COLUMNS = ("roll_observed", "roll_rate_observed", "speed", "yaw_rate", "gp_mean_roll", "u_yaw_roll_law")
+
+
+def error_response(forcing: np.ndarray, dt: float, kp: float, kd: float,
+                   e0: float = 0.0, e0_dot: float = 0.0) -> np.ndarray:  # fmt: skip
+    """e (n,) of e_dd + kd e_dot + kp e = forcing (n,) [rad/s^2] sampled every ``dt`` [s],
+    from (e0, e0_dot): the exact discretisation of the linear ODE with the forcing held over
+    each period (a zero-order hold, as the controller holds its command)."""
+    a = np.array([[0.0, 1.0], [-kp, -kd]])
+    ad, bd, _, _, _ = cont2discrete((a, np.array([[0.0], [1.0]]), np.eye(2), np.zeros((2, 1))), dt)
+    x = np.array([e0, e0_dot])
+    out = np.empty(forcing.size)
+    for i, f in enumerate(forcing):
+        out[i] = x[0]
+        x = ad @ x + bd[:, 0] * f
+    return out
+
+
+def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: float, kd: float) -> dict[str, float] | None:
+    """The module docstring's split by cause for one run [deg], None without tracked rows or
+    the columns it needs."""
+    if any(c not in trajectory for c in CAUSE_COLUMNS):
+        return None
+    t = trajectory["t"].astype(float)
+    up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
+    sel = roll_tracking_rows(t, up)
+    if sel.sum() < 2:
+        return None
+    dt = float(np.median(np.diff(t)))
+    # the law's frame: the roll and rate it saw (a calibration error or a delay is the plant's
+    # business, and so lands in d_model), as the metric measures the observed roll
+    roll, rate = trajectory["roll_observed"].astype(float), trajectory["roll_rate_observed"].astype(float)
+    speed, yaw_rate = trajectory["speed"].astype(float), trajectory["yaw_rate"].astype(float)
+    target = trajectory["roll_target"].astype(float)
+    p = params
+    drift = p.mass * p.gravity * p.l_g * np.sin(roll) / p.roll_inertia
+    gain = p.mass * speed * p.l_g * np.cos(roll) / p.roll_inertia
+    # the forcing over period i moves the state from row i to row i + 1: forward differences
+    roll_dd = np.append(np.diff(rate) / dt, 0.0)
+    target_dot = np.gradient(target, dt)
+    forcing = {
+        "model": roll_dd - drift - gain * yaw_rate - trajectory["gp_mean_roll"].astype(float),
+        "steer": gain * (yaw_rate - trajectory["u_yaw_roll_law"].astype(float)),
+        "target": -kd * target_dot - np.gradient(target_dot, dt),
+    }
+    i0 = int(np.argmax(sel))
+    e = roll - target
+    parts = {k: error_response(f[i0:], dt, kp, kd) for k, f in forcing.items()}
+    parts["start"] = error_response(np.zeros(t.size - i0), dt, kp, kd, e[i0], rate[i0] - target_dot[i0])
+    rows = sel[i0:]
+    total = sum(parts.values())
+    out = {f"{k}_rms": _rms(np.degrees(v[rows])) for k, v in parts.items()}
+    out["rms"] = _rms(np.degrees(e[i0:][rows]))
+    out["unexplained_rms"] = _rms(np.degrees((e[i0:] - total)[rows]))
+    return out
+
+
+def _runs(sweep_dir: Path) -> list[tuple[str, dict[str, np.ndarray], dict[str, Any]]]:
+    """(case, trajectory, summary) of every run under ``sweep_dir``; the case is the run
+    folder's name less its ``-sN`` seed."""
+    out = []
     for path in sorted(sweep_dir.rglob(results.TRAJECTORY_NPZ)):
-        got = run_split(results.read_trajectory(path))
-        if got is not None:
-            groups.setdefault(re.sub(r"-s\d+$", "", path.parent.name), []).append(got)
+        summary_path = path.parent / results.SUMMARY
+        summary = results.read_summary(summary_path) if summary_path.exists() else {}
+        out.append((re.sub(r"-s\d+$", "", path.parent.name), results.read_trajectory(path), summary))
+    return out
+
+
+def _mean_rows(groups: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
     rows = []
     for case, runs in sorted(groups.items()):
         row: dict[str, Any] = {"case": case, "runs": len(runs)}
@@ -77,10 +159,41 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
     return rows
 
 
+def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
+    """One row per case under ``sweep_dir``: the means over its runs of ``run_split`` and,
+    where the run has the columns and summary.json's kp, kd and plant, of ``cause_split``
+    (``cause_runs`` counts those)."""
+    groups: dict[str, list[dict[str, float]]] = {}
+    causes: dict[str, list[dict[str, float]]] = {}
+    for case, traj, summary in _runs(sweep_dir):
+        got = run_split(traj)
+        if got is None:
+            continue
+        groups.setdefault(case, []).append(got)
+        if {"kp", "kd", "plant"} <= summary.keys():
+            params = nominal_params(str(summary["plant"]))
+            cause = cause_split(traj, params, float(summary["kp"]), float(summary["kd"]))
+            if cause is not None:
+                causes.setdefault(case, []).append(cause)
+    rows = _mean_rows(groups)
+    by_cause = {r["case"]: r for r in _mean_rows(causes)}
+    for row in rows:
+        c = by_cause.get(row["case"], {"runs": 0})
+        row["cause_runs"] = c.pop("runs")
+        row.update({f"cause_{k}": v for k, v in c.items() if k != "case"})
+    return rows
+
+
 def print_split(rows: list[dict[str, Any]]) -> None:
     header = ("case", "runs", "rms [deg]", "slow", "fast", "moving-target share", "rms moving", "rms steady")
     keys = ("rms", "slow_rms", "fast_rms", "moving_share", "moving_rms", "steady_rms")
     print_table(header, [(r["case"], str(r["runs"]), *(fmt(r[k]) for k in keys)) for r in rows])
+    with_cause = [r for r in rows if r["cause_runs"]]
+    if with_cause:
+        print()
+        header = ("case", "runs", "rms [deg]", "model", "steer", "target motion", "start", "unexplained")
+        keys = ("rms", "model_rms", "steer_rms", "target_rms", "start_rms", "unexplained_rms")
+        print_table(header, [(r["case"], str(r["cause_runs"]), *(fmt(r[f"cause_{k}"]) for k in keys)) for r in with_cause])
 
 
 def main(argv: list[str] | None = None) -> int:

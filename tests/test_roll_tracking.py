@@ -66,3 +66,52 @@ def test_bad_folders_are_one_line(tmp_path, capsys) -> None:
     assert main([str(tmp_path)]) == 2  # no runs in it
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all("roll_tracking: error" in line for line in err)
+
+
+def closed_loop_run(disturbance, gp_mean, target_deg, kp: float = 35.0, kd: float = 12.0, n: int = 1500):
+    """A run of the roll law (eq 21, no target feed-forward) on the nominal twin model plus a
+    disturbance [rad/s^2] (n,), the GP's mean beside it, the target [deg] (n,), stepped with
+    the law's command held over each period (semi-implicit Euler at DT)."""
+    from scenarios.runner import nominal_params
+
+    p = nominal_params("twin")
+    speed = 2.0
+    target = np.radians(target_deg)
+    roll, rate = np.zeros(n), np.zeros(n)
+    u_law = np.zeros(n)
+    for i in range(n - 1):
+        f = p.mass * p.gravity * p.l_g * np.sin(roll[i]) / p.roll_inertia
+        g = p.mass * speed * p.l_g * np.cos(roll[i]) / p.roll_inertia
+        u_law[i] = (-f - gp_mean[i] - kp * (roll[i] - target[i]) - kd * rate[i]) / g
+        roll_dd = f + g * u_law[i] + disturbance[i]
+        rate[i + 1] = rate[i] + DT * roll_dd
+        roll[i + 1] = roll[i] + DT * rate[i + 1]
+    return {
+        "t": np.arange(n) * DT, "roll_observed": roll, "roll_rate_observed": rate, "roll_target": target,
+        "speed": np.full(n, speed), "yaw_rate": u_law, "u_yaw_roll_law": u_law, "gp_mean_roll": gp_mean,
+        "two_wheel": np.ones(n, bool), "phase_balance": np.ones(n, bool),
+    }, p  # fmt: skip
+
+
+def test_cause_split_puts_a_model_error_and_a_moving_target_where_they_belong() -> None:
+    from scenarios.roll_tracking import cause_split
+
+    n = 1500
+    t = np.arange(n) * DT
+    bias = 0.6 * np.sin(0.7 * t) + 0.3  # [rad/s^2] the model's error
+    zero = np.zeros(n)
+    model_run, p = closed_loop_run(bias, zero, zero)
+    got = cause_split(model_run, p, 35.0, 12.0)
+    assert got is not None and got["rms"] > 0.3
+    assert got["model_rms"] == pytest.approx(got["rms"], rel=0.05)
+    assert got["target_rms"] < 1e-9 and got["steer_rms"] < 1e-9
+    assert got["unexplained_rms"] < 0.05 * got["rms"]
+    # a GP that knows the error leaves nothing for the model part
+    learnt, _ = closed_loop_run(bias, bias, zero)
+    got = cause_split(learnt, p, 35.0, 12.0)
+    assert got is not None and got["model_rms"] < 0.02 and got["rms"] < 0.02
+    # a moving target with an exact model: the error is the target's motion
+    moving, _ = closed_loop_run(zero, zero, 3.0 * np.sin(1.5 * t))
+    got = cause_split(moving, p, 35.0, 12.0)
+    assert got is not None and got["rms"] > 0.3
+    assert got["target_rms"] == pytest.approx(got["rms"], rel=0.05) and got["model_rms"] < 0.05 * got["rms"]
