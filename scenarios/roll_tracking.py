@@ -27,9 +27,10 @@ roll - BEM target [deg] on the rows of ``summary.json``'s ``roll_tracking_rms_de
   roll_dd their change, r the yaw rate the truck made and f_roll, g_roll the controller's
   nominal model at the observed roll (a calibration error or a sensor delay lands in
   d_model: a model could learn it). The error is linear in the three, so each one's share is the
-  rms of its own response (zero start at the first tracked row; the start's response is
-  a fourth part), and what the sum leaves of e is reported beside them. Only ``d_model`` is
-  error a model correction can take off.
+  rms of its own response (from zero at the first balanced row; the response to the error
+  there is a fourth part, "start"), and what the sum leaves of e is reported beside them. Only ``d_model`` is
+  error a model correction can take off: e less its response is the floor a perfect model
+  would reach on the same run ("without model").
 
 Per case (the run folder's name less its ``-sN`` seed): runs, and the means over them of the
 rms of e, of its slow and fast parts, the share of moving-target rows, and the rms of e in
@@ -125,7 +126,9 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
         "steer": gain * (yaw_rate - trajectory["u_yaw_roll_law"].astype(float)),
         "target": -kd * target_dot - np.gradient(target_dot, dt),
     }
-    i0 = int(np.argmax(sel))
+    # every response starts at the first balanced row, so that the model's error before the
+    # tracked rows begin is counted as the model's, not as the start's
+    i0 = int(np.argmax(up))
     e = roll - target
     parts = {k: error_response(f[i0:], dt, kp, kd) for k, f in forcing.items()}
     parts["start"] = error_response(np.zeros(t.size - i0), dt, kp, kd, e[i0], rate[i0] - target_dot[i0])
@@ -134,6 +137,8 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     out = {f"{k}_rms": _rms(np.degrees(v[rows])) for k, v in parts.items()}
     out["rms"] = _rms(np.degrees(e[i0:][rows]))
     out["unexplained_rms"] = _rms(np.degrees((e[i0:] - total)[rows]))
+    # the error with the model part taken out: what a perfect model would leave on this run
+    out["without_model_rms"] = _rms(np.degrees((e[i0:] - parts["model"])[rows]))
     return out
 
 
@@ -191,8 +196,8 @@ def print_split(rows: list[dict[str, Any]]) -> None:
     with_cause = [r for r in rows if r["cause_runs"]]
     if with_cause:
         print()
-        header = ("case", "runs", "rms [deg]", "model", "steer", "target motion", "start", "unexplained")
-        keys = ("rms", "model_rms", "steer_rms", "target_rms", "start_rms", "unexplained_rms")
+        header = ("case", "runs", "rms [deg]", "model", "steer", "target motion", "start", "unexplained", "without model")
+        keys = ("rms", "model_rms", "steer_rms", "target_rms", "start_rms", "unexplained_rms", "without_model_rms")
         print_table(header, [(r["case"], str(r["cause_runs"]), *(fmt(r[f"cause_{k}"]) for k in keys)) for r in with_cause])
 
 

@@ -105,7 +105,7 @@ def test_cause_split_puts_a_model_error_and_a_moving_target_where_they_belong() 
     assert got is not None and got["rms"] > 0.3
     assert got["model_rms"] == pytest.approx(got["rms"], rel=0.05)
     assert got["target_rms"] < 1e-9 and got["steer_rms"] < 1e-9
-    assert got["unexplained_rms"] < 0.05 * got["rms"]
+    assert got["unexplained_rms"] < 0.05 * got["rms"] and got["without_model_rms"] < 0.05 * got["rms"]
     # a GP that knows the error leaves nothing for the model part
     learnt, _ = closed_loop_run(bias, bias, zero)
     got = cause_split(learnt, p, 35.0, 12.0)
