@@ -65,12 +65,15 @@ YAW_RATE_STEP = 1e-3  # [rad/s] finite-difference step of d steer / d u_yaw
 @dataclass(frozen=True)
 class BalanceState:
     """The integrals [rad s] and [rad], the BEM's offset from its closed form last cycle
-    [rad] (the MPC predicts the roll loop with it) and last cycle's target [rad]."""
+    [rad] (the MPC predicts the roll loop with it), last cycle's target [rad] and its
+    low-passed rate [rad/s], and whether last cycle balanced (the rate needs two targets)."""
 
     roll_err_int: float = 0.0
     bem_yaw_corr: float = 0.0
     bem_offset: float = 0.0
     roll_e_prev: float = 0.0
+    roll_e_rate: float = 0.0
+    balanced_last: bool = False
 
 
 @dataclass(frozen=True)
@@ -136,25 +139,15 @@ class Balance:
                 roll_e += st.bem_yaw_corr
             roll_e = band.clip(roll_e)
         offset = roll_e - math.atan(-speed * u_plan / p.gravity)
-        bem_plan = [math.atan(-speed * u[1] / p.gravity) + offset for u in plan]
-        # BEM rate feed-forward from the plan (off by default: the MPC predicts the roll loop
-        # without it, and the plan's kinks where u_yaw meets its band give second differences
-        # of ~20 rad/s^2)
-        roll_e_dot = roll_e_dd = 0.0
-        if bc.bem_feedforward and len(bem_plan) >= 2:
-            roll_e_dot = (bem_plan[1] - bem_plan[0]) / cfg.dt
-            if len(bem_plan) >= 3:
-                roll_e_dd = (bem_plan[2] - 2 * bem_plan[1] + bem_plan[0]) / cfg.dt**2
-            rmax = cfg.safety.roll_rate_max
-            roll_e_dot = min(max(roll_e_dot, -rmax), rmax)
-            roll_e_dd = min(max(roll_e_dd, -bc.bem_accel_max), bc.bem_accel_max)
+        roll_e_rate = self._target_rate(st, roll_e, phase)
+        roll_e_dd = 0.0
 
         gains = scheduled_gains(bc.kp, bc.kd, obs.speed, bc.gain_schedule_speed)
         mu = roll_mu if cfg.learning.gp_in_roll_law else 0.0
         dg = 0.0
         if phase == "balance":
             st = self._roll_integral(st, obs.roll - roll_e)
-            u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
+            u = self._law(obs, roll_e, roll_e_rate, roll_e_dd, gains, mu, st)
             # The residual depends on the steering this very law chooses, so the GP term taken
             # at the last steer feeds the steer back one cycle late: optionally evaluate it at
             # the steer the law asks for, a fixed point u = law(mu(steer(u))).
@@ -162,14 +155,14 @@ class Balance:
                 if cfg.learning.gp_steer_rate == "input_gain":
                     g = roll_gain(p, obs.roll, max(obs.speed, cfg.steering.min_speed))
                     mu, dg = self._steer_rate_term(obs, u, steer_of, steer_cmd_prev, g)
-                    u = g * self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st) / (g + dg)
+                    u = g * self._law(obs, roll_e, roll_e_rate, roll_e_dd, gains, mu, st) / (g + dg)
                 else:
                     for _ in range(cfg.learning.gp_input_iterations):
                         stv = steer_of(u)
                         rate = (stv - obs.steer) / cfg.dt if cfg.learning.gp_steer_rate == "measured" else 0.0
                         q = ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, stv, obs.speed, rate)
                         mu = float(self.residual.predict_roll(q)[0][0])
-                        u = self._law(obs, roll_e, roll_e_dot, roll_e_dd, gains, mu, st)
+                        u = self._law(obs, roll_e, roll_e_rate, roll_e_dd, gains, mu, st)
         elif phase == "initiate":
             u = speed * math.tan(cfg.initiation.steer) / (p.wheelbase * math.cos(obs.roll + p.phi_g))
         else:
@@ -177,11 +170,27 @@ class Balance:
         # the roll filter checks the law's input on the law's own model: the GP term and the
         # roll integral's estimate of the rest (a filter without the estimate holds the roll
         # short of a target at the band's edge by estimate / (p1 p2), for as long as it stays)
-        out = BalanceOutput(u, roll_e, roll_e_dot, iterations, self._disturbance(mu, st) if phase == "balance" else mu, dg)
-        st = replace(st, bem_offset=offset, roll_e_prev=bem_plan[0] if phase == "balance" else 0.0)
+        out = BalanceOutput(u, roll_e, roll_e_rate, iterations, self._disturbance(mu, st) if phase == "balance" else mu, dg)
+        balancing = phase == "balance"
+        st = replace(st, bem_offset=offset, roll_e_prev=roll_e if balancing else 0.0,
+                     roll_e_rate=roll_e_rate if balancing else 0.0, balanced_last=balancing)  # fmt: skip
         return out, st
 
     # ------------------------------------------------------------------ pieces
+    def _target_rate(self, st: BalanceState, roll_e: float, phase: Phase) -> float:
+        """roll_e_dot [rad/s] for eq 21's e_dot = roll_rate - roll_e_dot: the target's change
+        over the last period, (roll_e - roll_e_prev) / dt, through a first-order low-pass of
+        time constant ``bem_rate_time_constant`` (BalanceConfig: 0 = the rate taken as 0),
+        within +-roll_rate_max. Zero on the first balanced cycle (no previous target)."""
+        tc = self.cfg.balance.bem_rate_time_constant
+        if tc <= 0 or phase != "balance" or not st.balanced_last:
+            return 0.0
+        dt = self.cfg.dt
+        raw = (roll_e - st.roll_e_prev) / dt
+        rate = st.roll_e_rate + dt / (tc + dt) * (raw - st.roll_e_rate)
+        rmax = self.cfg.safety.roll_rate_max
+        return min(max(rate, -rmax), rmax)
+
     def _steer_rate_term(
         self, obs: TruckState, u0: float, steer_of: Callable[[float], float], steer_cmd_prev: float, g: float
     ) -> tuple[float, float]:

@@ -13,15 +13,18 @@ roll - BEM target [deg] on the rows of ``summary.json``'s ``roll_tracking_rms_de
   the roll law's own transients and limit cycles as a fast one;
 * moving target or not: the rows where the target moves faster than ``MOVING_TARGET_DEG_S``
   (the roll law trails a moving target by about kd / kp whatever the model) and the others;
-* by cause (``cause_split``; needs the true state, the GP's roll mean, the law's and the
-  applied yaw rates, and ``summary.json``'s kp, kd): the roll law (eq 21, no target
-  feed-forward) makes e = roll - roll_e obey
+* by cause (``cause_split``; needs the observed roll and rate, the GP's roll mean, the
+  law's and the made yaw rates, and ``summary.json``'s kp, kd): the roll law (eq 21 without
+  the target's acceleration) makes e = roll - roll_e obey
 
       e_dd + kd e_dot + kp e = d_model + d_steer + d_target,
       d_model  = roll_dd - f_roll - g_roll r - mu_GP       (what a better model would remove),
       d_steer  = g_roll (r - u_law)                        (the yaw rate the truck made against
                                                             the law's: filter, servo, tyres),
-      d_target = -kd roll_e_dot - roll_e_dd                (the target's own motion),
+      d_target = -kd (roll_e_dot - q) - roll_e_dd          (the target's own motion; q the
+                                                            rate the law fed forward, the
+                                                            column roll_target_rate, 0 by
+                                                            default),
 
   in the law's frame: the observed roll and its rate (the metric's roll, and the law's),
   roll_dd their change, r the yaw rate the truck made and f_roll, g_roll the controller's
@@ -121,10 +124,12 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     # the forcing over period i moves the state from row i to row i + 1: forward differences
     roll_dd = np.append(np.diff(rate) / dt, 0.0)
     target_dot = np.gradient(target, dt)
+    # the target rate the law fed to its e_dot (balance.bem_rate_time_constant; 0 without it)
+    law_rate = trajectory.get("roll_target_rate", np.zeros(t.size)).astype(float)
     forcing = {
         "model": roll_dd - drift - gain * yaw_rate - trajectory["gp_mean_roll"].astype(float),
         "steer": gain * (yaw_rate - trajectory["u_yaw_roll_law"].astype(float)),
-        "target": -kd * target_dot - np.gradient(target_dot, dt),
+        "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt),
     }
     # every response starts at the first balanced row, so that the model's error before the
     # tracked rows begin is counted as the model's, not as the start's

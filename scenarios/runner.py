@@ -182,6 +182,7 @@ def _row(
         "cmd_speed": cmd.speed,
         "cmd_steer": cmd.steer,
         "roll_target": diag.roll_target,
+        "roll_target_rate": diag.roll_target_rate,
         "u_yaw_nominal": diag.u_nom[1],
         "u_yaw_plan": diag.u_plan[1],
         "u_yaw_roll_law": diag.u_yaw_roll_law,
