@@ -70,3 +70,33 @@ def test_a_steady_target_is_held_alike() -> None:
             out, st = balance.step(st, obs, "balance", np.array([[0.0, -0.2]] * 5), None, BAND, 0.0, 0.0, lambda u: 0.0)
         outs.append(out.u_yaw)
     assert outs[0] == pytest.approx(outs[1], abs=1e-12)
+
+
+def test_the_mpc_predicts_the_roll_the_law_makes() -> None:
+    """The safe planner's rollout (control.mpc) and the roll law (control.balance, the default:
+    no target rate) on its own nominal model give the same roll under the same plan of yaw
+    rates: the MPC plans for the loop the law closes. (With the target rate it does not: the
+    option's cost, docs/design.md section 5.)"""
+    from control.mpc import RollLoopModel, closed_loop_rollout
+
+    cfg = ControllerConfig().with_fields("balance", integral=False)
+    dt, h = cfg.dt, 15
+    plan = np.column_stack([np.zeros(h), 0.4 * np.sin(np.arange(h) * 0.3) - 0.1])  # [u_v, u_yaw]
+    roll0, rate0 = math.radians(1.0), 0.05
+    # the law, closed on the nominal model at a constant speed, one cycle per planned step
+    balance, st = Balance(P, cfg, ZeroResidual()), BalanceState()
+    roll, rate, law_rolls = roll0, rate0, []
+    for k in range(h):
+        obs = TruckState(k * dt, 0.0, 0.0, 0.0, roll, rate, SPEED, 0.0, 0.0, SPEED, 0.0)
+        out, st = balance.step(st, obs, "balance", plan[k:], None, BAND, 0.0, 0.0, lambda u: 0.0)
+        rate += dt * (roll_drift(P, roll) + roll_gain(P, roll, SPEED) * out.u_yaw)
+        roll += dt * rate
+        law_rolls.append(roll)
+    # the MPC's prediction from the same start: a straight run at SPEED, no offsets
+    k_steer = P.mass * P.l_g / P.roll_inertia
+    model = RollLoopModel(kp=cfg.balance.kp, kd=cfg.balance.kd, k_gravity=P.gravity * k_steer,
+                          k_steer=k_steer, gravity=P.gravity)  # fmt: skip
+    s0 = np.array([0.0, 0.0, SPEED, 0.0, roll0, rate0])
+    predicted = closed_loop_rollout(s0, plan, np.zeros((h, 2)), model, dt).s[1:, 4]
+    # the rollout's speed drifts by its lateral acceleration's second-order terms (~1e-4)
+    np.testing.assert_allclose(predicted, law_rolls, atol=2e-4)
