@@ -192,8 +192,14 @@ class Recipe:
         outcomes: dict[str, int] = {}
         for run in runs:
             outcomes[run["outcome"]] = outcomes.get(run["outcome"], 0) + 1
+        # the loop's own figures beside the outcomes: the offline error does not rank GPs
+        # the way the closed loop does (docs/learning.md, session 13)
+        tracking = [x["roll_tracking_rms_deg"] for x in runs if x.get("roll_tracking_rms_deg") is not None]
+        h_geo = [x["min_h_geometric"] for x in runs if x.get("min_h_geometric") is not None]
         summary = {"runs": len(runs), "success": sum(bool(x["success"]) for x in runs),
-                   "outcomes": outcomes}  # fmt: skip
+                   "outcomes": outcomes,
+                   "roll_tracking_rms_deg_mean": sum(tracking) / len(tracking) if tracking else None,
+                   "min_h_geometric_worst": min(h_geo) if h_geo else None}  # fmt: skip
         return path, summary
 
     def _train(self, r: int, data: list[Path], kernel: Path | None) -> Path:
@@ -232,6 +238,8 @@ class Recipe:
                 f"GP_{r - 1}: on-policy roll_dd rmse {rec.onpolicy['roll_dd']['rmse_gp']:.3f} (cut "
                 f"{100 * rec.onpolicy['roll_dd']['cut']:.1f} %), held-out cut "
                 f"{100 * rec.heldout['roll_dd']['cut']:.1f} %; its loop {runs['success']}/{runs['runs']}"
+                + (f", roll tracking {runs['roll_tracking_rms_deg_mean']:.2f} deg"
+                   if runs.get("roll_tracking_rms_deg_mean") is not None else "")
             )
             if len(self.rounds) >= 2:
                 prev = _ratio(self.rounds[-2])

@@ -106,6 +106,13 @@ class PolicyRunLog:
     training_wheel_samples: int
     success: bool
     outcome: str  # "success", or the failed criteria ("collided", "rolled_over", ...)
+    roll_tracking_rms_deg: float | None = None  # summary.json's, None where it has none
+    min_h_geometric: float | None = None  # [m^2] summary.json's, None without obstacles
+
+
+def _finite_or_none(value: Any) -> float | None:
+    """A summary figure for JSON: None where it is missing, NaN or infinite."""
+    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
 
 
 def _outcome(summary: dict[str, Any]) -> str:
@@ -178,6 +185,8 @@ def collect_on_policy(
                 training_wheel_samples=0 if s is None else int(s.training_wheel.sum()),
                 success=rec.success,
                 outcome=_outcome(rec.summary),
+                roll_tracking_rms_deg=_finite_or_none(rec.summary.get("roll_tracking_rms_deg")),
+                min_h_geometric=_finite_or_none(rec.summary.get("min_h_geometric")),
             )
             logs.append(log)
             if on_run is not None:

@@ -51,6 +51,15 @@ def test_on_policy_samples_are_two_wheel_central_differences() -> None:
     # the accelerations are differences of the true state across the period, so they
     # must be of the size the roll rate changes by (not, e.g., per physics step)
     assert np.all(np.abs(samples["roll_dd"]) < 50.0)
+    # the log carries the run's own loop figures (the recipe ranks rounds by them)
+    spec = load_scenario("twin-obstacle", SHORT)
+    with tempfile.TemporaryDirectory() as tmp:
+        opts = RunOptions(plant="twin", seed=5, out_dir=Path(tmp), use_gp=False, plots=False)
+        summary = run_scenario(spec, opts).summary
+    # (equal to round-off: 1e-7 here, not taken apart)
+    assert log.roll_tracking_rms_deg == pytest.approx(summary["roll_tracking_rms_deg"], rel=1e-5)
+    assert log.min_h_geometric == pytest.approx(summary["min_h_geometric"], rel=1e-5)
+    assert log.min_h_geometric > 0.0
 
 
 def test_collect_policy_then_refit_with_the_kernel_kept(
