@@ -193,7 +193,7 @@ class Recipe:
         for run in runs:
             outcomes[run["outcome"]] = outcomes.get(run["outcome"], 0) + 1
         # the loop's own figures beside the outcomes: the offline error does not rank GPs
-        # the way the closed loop does (docs/learning.md, session 13)
+        # the way the closed loop does (docs/learning.md, "Ranked by the loop")
         tracking = [x["roll_tracking_rms_deg"] for x in runs if x.get("roll_tracking_rms_deg") is not None]
         h_geo = [x["min_h_geometric"] for x in runs if x.get("min_h_geometric") is not None]
         summary = {"runs": len(runs), "success": sum(bool(x["success"]) for x in runs),
