@@ -140,7 +140,7 @@ class Balance:
             roll_e = band.clip(roll_e)
         offset = roll_e - math.atan(-speed * u_plan / p.gravity)
         roll_e_rate = self._target_rate(st, roll_e, phase)
-        roll_e_dd = 0.0
+        roll_e_dd = 0.0  # eq 21's target acceleration stays out (docs/design.md section 5)
 
         gains = scheduled_gains(bc.kp, bc.kd, obs.speed, bc.gain_schedule_speed)
         mu = roll_mu if cfg.learning.gp_in_roll_law else 0.0

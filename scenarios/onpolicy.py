@@ -112,7 +112,9 @@ class PolicyRunLog:
 
 def _finite_or_none(value: Any) -> float | None:
     """A summary figure for JSON: None where it is missing, NaN or infinite."""
-    return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
+    from scenarios.metrics import is_finite_number
+
+    return float(value) if is_finite_number(value) else None
 
 
 def _outcome(summary: dict[str, Any]) -> str:

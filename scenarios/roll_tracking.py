@@ -51,6 +51,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter1d
 from scipy.signal import cont2discrete
 
+from control.nominal import roll_drift, roll_gain
 from control.params import TruckParams
 from scenarios import results
 from scenarios.folder_tool import fmt, folder_tool_main, print_table
@@ -118,9 +119,8 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     roll, rate = trajectory["roll_observed"].astype(float), trajectory["roll_rate_observed"].astype(float)
     speed, yaw_rate = trajectory["speed"].astype(float), trajectory["yaw_rate"].astype(float)
     target = trajectory["roll_target"].astype(float)
-    p = params
-    drift = p.mass * p.gravity * p.l_g * np.sin(roll) / p.roll_inertia
-    gain = p.mass * speed * p.l_g * np.cos(roll) / p.roll_inertia
+    drift = np.array([roll_drift(params, r) for r in roll])
+    gain = np.array([roll_gain(params, r, v) for r, v in zip(roll, speed, strict=True)])
     # the forcing over period i moves the state from row i to row i + 1: forward differences
     roll_dd = np.append(np.diff(rate) / dt, 0.0)
     target_dot = np.gradient(target, dt)
