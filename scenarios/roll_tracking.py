@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import re
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -147,15 +148,13 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     return out
 
 
-def _runs(sweep_dir: Path) -> list[tuple[str, dict[str, np.ndarray], dict[str, Any]]]:
-    """(case, trajectory, summary) of every run under ``sweep_dir``; the case is the run
-    folder's name less its ``-sN`` seed."""
-    out = []
+def _runs(sweep_dir: Path) -> Iterator[tuple[str, dict[str, np.ndarray], dict[str, Any]]]:
+    """(case, trajectory, summary) of every run under ``sweep_dir``, one run in memory at a
+    time; the case is the run folder's name less its ``-sN`` seed."""
     for path in sorted(sweep_dir.rglob(results.TRAJECTORY_NPZ)):
         summary_path = path.parent / results.SUMMARY
         summary = results.read_summary(summary_path) if summary_path.exists() else {}
-        out.append((re.sub(r"-s\d+$", "", path.parent.name), results.read_trajectory(path), summary))
-    return out
+        yield re.sub(r"-s\d+$", "", path.parent.name), results.read_trajectory(path), summary
 
 
 def _mean_rows(groups: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
