@@ -2,7 +2,8 @@
 not the truck the nominal model describes.
 
     python -m scenarios.mismatch --out DIR [--scene twin-obstacle] [--seeds 10] [--seed 1]
-                                 [--jobs 2] [--only NAME,...] [--gp FILE] [--duration S] [--quiet]
+                                 [--jobs 2] [--only NAME,...] [--gp FILE] [--duration S]
+                                 [--own-gp [--own-gp-runs N] [--own-gp-rounds R]] [--quiet]
 
 Each mismatch (``MISMATCHES``: mass, CoM height, balance-angle calibration, tyre friction,
 servo delay) is a twin key of the scenario files set to each of its levels, on top of the
@@ -14,6 +15,17 @@ and ``mismatch.json`` tabulate per level and controller: success, the roll-track
 two wheels (``summary.json`` ``roll_tracking_rms_deg``, mean over runs), h_min (the geometric
 ``min_h_geometric``, worst over runs), the runs that used barrier slack, and the runs past the
 roll-rate bound. The nominal twin (no mismatch) is the first row.
+
+``--own-gp`` adds two controllers with a GP made for each mismatched truck: the paper's claim is
+that the GP learns the error of the truck it drives, and the shipped GP was made on the nominal
+twin (randomised), so on a mismatched truck it is another truck's correction. For each level
+the GP recipe (``skistunt gp-recipe``, ``scenarios.gp_recipe``) runs on that twin, as a user
+would on a new truck: the shared randomised excitation, then on-policy rounds on this twin
+with the GP in the loop, without the integral terms (``--own-gp-runs`` runs per scenario and
+round, at most ``--own-gp-rounds`` fits), into ``DIR/own-gp/<mismatch>-<level>/``. Its policy
+runs use seeds from ``gp_recipe.RecipeConfig.policy_seed`` on, which the table's seeds must not
+reach (the scene is one of the policy's). Each level is then one sweep per controller (its GP
+differs per level), into ``DIR/<controller>/<mismatch>/<level>/``.
 
 ``--duration S`` runs every case for S seconds instead of the scene's own duration. A mismatch
 that moves the balance angle (a phi_G error, a CoM height) narrows the band the truck may
@@ -58,11 +70,13 @@ MISMATCHES: tuple[Mismatch, ...] = (
 
 @dataclass(frozen=True)
 class Controller:
-    """One of the four controllers of the table."""
+    """One controller of the table; ``own_gp``: the GP made on each level's twin (``--own-gp``)
+    instead of the plant's shipped one."""
 
     label: str
     gp: bool
     integral: bool
+    own_gp: bool = False
 
     def argv(self) -> list[str]:
         out = [] if self.gp else ["--no-gp"]
@@ -75,6 +89,37 @@ CONTROLLERS: tuple[Controller, ...] = (
     Controller("GP only", True, False),
     Controller("no GP, no integrals", False, False),
 )
+OWN_GP_CONTROLLERS: tuple[Controller, ...] = (
+    Controller("own GP, integrals", True, True, own_gp=True),
+    Controller("own GP only", True, False, own_gp=True),
+)
+
+
+@dataclass(frozen=True)
+class OwnGp:
+    """How ``--own-gp`` makes each level's GP: ``runs`` per policy scenario and round, at most
+    ``rounds`` fits after the excitation's (``gp_recipe.RecipeConfig``'s other defaults)."""
+
+    runs: int = 4
+    rounds: int = 3
+
+    def recipe_argv(self, out: Path, key: str, level: float) -> list[str]:
+        """``skistunt gp-recipe`` arguments for the twin with ``key`` = ``level``."""
+        return ["--out", str(out), "--runs", str(self.runs), "--rounds-max", str(self.rounds),
+                "--set", "controller.integral=false", "--set", f"{key}={level:g}", "--quiet"]  # fmt: skip
+
+
+def own_gp_seed_clash(seed: int, seeds: int, own: OwnGp) -> str | None:
+    """Why the table's seeds [seed, seed + seeds) would reach the recipe's policy seeds
+    (``policy_seed + 100 r + i``, r < rounds, i < runs), or None if they do not."""
+    from scenarios.gp_recipe import RecipeConfig
+
+    lo = RecipeConfig().policy_seed
+    hi = lo + 100 * (own.rounds - 1) + own.runs - 1
+    if seed <= hi and seed + seeds - 1 >= lo:
+        return (f"--seed {seed} --seeds {seeds} reach seeds {lo}-{hi}, which --own-gp's recipe "
+                "drives to collect its data: choose seeds outside them")  # fmt: skip
+    return None
 
 
 def _slug(text: str) -> str:
@@ -110,40 +155,78 @@ def cell_stats(rows: list[dict[str, str]], roll_rate_max_deg_s: float) -> dict[s
     }
 
 
+def _sweep(cli: Any, scene: str, folder: Path, grid: str, seeds: int, seed: int, jobs: int,
+           c: Controller, gp: str | None, duration_s: float | None, say: str | None) -> list[dict[str, str]]:  # fmt: skip
+    """One ``skistunt sweep`` (finished cases skipped) and its ``sweep.csv`` rows."""
+    argv = ["sweep", scene, "--grid", grid, "--seeds", str(seeds), "--seed", str(seed),
+            "--jobs", str(jobs), "--no-plots", "--quiet", "--resume", "--out", str(folder), *c.argv()]  # fmt: skip
+    if gp is not None and c.gp:
+        argv += ["--gp", gp]
+    if duration_s is not None:
+        argv += ["--set", f"duration_s={duration_s:g}"]
+    if say is not None:
+        print(f"{say}: skistunt {' '.join(argv)}", file=sys.stderr, flush=True)
+    code = cli(argv)
+    if code not in (0, 1):  # 1: some run failed its criteria, which the table counts
+        raise RuntimeError(f"skistunt {' '.join(argv)} exited {code}")
+    return _rows(folder / "sweep.csv")
+
+
+def own_gp_model(out: Path, mm: Mismatch, level: float, own: OwnGp, quiet: bool) -> Path:
+    """The GP the recipe makes on the twin with ``mm.key`` = ``level`` (a finished recipe is
+    reused: the recipe skips what exists)."""
+    from scenarios.gp_recipe import main as recipe
+
+    folder = out / "own-gp" / f"{_slug(mm.name)}-{level:g}"
+    model = folder / "gp.npz"
+    if not model.exists():
+        argv = own.recipe_argv(folder, mm.key, level)
+        if not quiet:
+            print(f"{mm.name} {level:g} {mm.unit}: skistunt gp-recipe {' '.join(argv)}", file=sys.stderr, flush=True)
+        code = recipe(argv)
+        if code != 0 or not model.exists():
+            raise RuntimeError(f"skistunt gp-recipe {' '.join(argv)} exited {code}")
+    return model
+
+
 def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set[str] | None,
-              quiet: bool, gp: str | None = None, duration_s: float | None = None) -> dict[str, Any]:  # fmt: skip
+              quiet: bool, gp: str | None = None, duration_s: float | None = None,
+              own: OwnGp | None = None) -> dict[str, Any]:  # fmt: skip
     """Run every sweep (skipping finished cases) and return the table (``mismatch.json``);
-    ``duration_s``: every run's duration [s] (None: the scene's)."""
+    ``duration_s``: every run's duration [s] (None: the scene's); ``own``: add the
+    ``OWN_GP_CONTROLLERS`` with a GP made on each level's twin (module docstring)."""
     from control.config import ControllerConfig
     from scenarios.cli import main as cli
 
     rate_max = math.degrees(ControllerConfig().safety.roll_rate_max)
+    controllers = CONTROLLERS + (OWN_GP_CONTROLLERS if own is not None else ())
     table: dict[str, Any] = {"scene": scene, "seeds": seeds, "seed": seed, "gp": gp or "default",
-                             "duration_s": duration_s, "roll_rate_max_deg_s": rate_max, "rows": []}  # fmt: skip
+                             "duration_s": duration_s, "roll_rate_max_deg_s": rate_max,
+                             "own_gp": None if own is None else asdict(own),
+                             "controllers": [asdict(c) for c in controllers], "rows": []}  # fmt: skip
     for mm in MISMATCHES:
         if only is not None and mm.name not in only:
             continue
-        cells: dict[str, dict[str, Any]] = {}
+        rows: dict[str, list[dict[str, str]]] = {}
         for c in CONTROLLERS:
-            folder = out / _slug(c.label) / _slug(mm.name)
-            argv = ["sweep", scene, "--grid", f"{mm.key}={','.join(str(v) for v in mm.levels)}",
-                    "--seeds", str(seeds), "--seed", str(seed), "--jobs", str(jobs),
-                    "--no-plots", "--quiet", "--resume", "--out", str(folder), *c.argv()]  # fmt: skip
-            if gp is not None and c.gp:
-                argv += ["--gp", gp]
-            if duration_s is not None:
-                argv += ["--set", f"duration_s={duration_s:g}"]
-            if not quiet:
-                print(f"{mm.name} / {c.label}: skistunt {' '.join(argv)}", file=sys.stderr, flush=True)
-            code = cli(argv)
-            if code not in (0, 1):  # 1: some run failed its criteria, which the table counts
-                raise RuntimeError(f"skistunt {' '.join(argv)} exited {code}")
-            cells[c.label] = {"rows": _rows(folder / "sweep.csv"), "dir": str(folder)}
+            grid = f"{mm.key}={','.join(str(v) for v in mm.levels)}"
+            say = None if quiet else f"{mm.name} / {c.label}"
+            rows[c.label] = _sweep(cli, scene, out / _slug(c.label) / _slug(mm.name), grid, seeds, seed,
+                                   jobs, c, gp, duration_s, say)  # fmt: skip
         for level in mm.levels:
             row: dict[str, Any] = {"mismatch": mm.name, "key": mm.key, "level": level, "unit": mm.unit}
             for c in CONTROLLERS:
-                runs = [r for r in cells[c.label]["rows"] if _num(r.get(mm.key, "")) == level]
+                runs = [r for r in rows[c.label] if _num(r.get(mm.key, "")) == level]
                 row[c.label] = cell_stats(runs, rate_max)
+            if own is not None:
+                model = own_gp_model(out, mm, level, own, quiet)
+                row["own_gp_model"] = str(model)
+                for c in OWN_GP_CONTROLLERS:
+                    folder = out / _slug(c.label) / _slug(mm.name) / f"{level:g}"
+                    say = None if quiet else f"{mm.name} {level:g} / {c.label}"
+                    runs = _sweep(cli, scene, folder, f"{mm.key}={level}", seeds, seed, jobs, c,
+                                  str(model), duration_s, say)  # fmt: skip
+                    row[c.label] = cell_stats(runs, rate_max)
             table["rows"].append(row)
     return table
 
@@ -161,8 +244,15 @@ def table_markdown(table: dict[str, Any]) -> str:
         f"slack; runs past {table['roll_rate_max_deg_s']:.0f} deg/s. Command: "
         "`python -m scenarios.mismatch`."
     )
+    controllers = [Controller(**c) for c in table.get("controllers", [asdict(c) for c in CONTROLLERS])]
+    if table.get("own_gp") is not None:
+        lines.append(
+            "\n\"own GP\": a GP the recipe made on that level's twin (`--own-gp`; the models are "
+            "`own-gp/<mismatch>-<level>/gp.npz`); \"GP\": the plant's shipped GP, made on the "
+            "nominal twin."
+        )
     for integral in (True, False):
-        pair = [c for c in CONTROLLERS if c.integral == integral]
+        pair = [c for c in controllers if c.integral == integral]
         lines += ["", f"## {'With' if integral else 'Without'} the integral terms", ""]
         head = ["mismatch", "level"]
         for c in pair:
@@ -190,6 +280,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gp", default=None, help="the GP file of the GP rows (default: the plant's)")
     ap.add_argument("--duration", type=float, default=None, metavar="S",
                     help="every run's duration [s] (default: the scene's)")  # fmt: skip
+    ap.add_argument("--own-gp", action="store_true",
+                    help="add controllers with a GP the recipe makes on each level's twin")  # fmt: skip
+    ap.add_argument("--own-gp-runs", type=int, default=OwnGp.runs, metavar="N",
+                    help="--own-gp: policy runs per scenario and round")  # fmt: skip
+    ap.add_argument("--own-gp-rounds", type=int, default=OwnGp.rounds, metavar="R",
+                    help="--own-gp: at most this many on-policy fits")  # fmt: skip
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     names = {m.name for m in MISMATCHES}
@@ -200,9 +296,18 @@ def main(argv: list[str] | None = None) -> int:
         ap.error("--seeds and --jobs must be >= 1")
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         ap.error(f"--duration must be a finite number of seconds > 0, got {args.duration:g}")
+    own = None
+    if args.own_gp:
+        if args.own_gp_runs < 1 or args.own_gp_rounds < 1:
+            ap.error("--own-gp-runs and --own-gp-rounds must be >= 1")
+        own = OwnGp(runs=args.own_gp_runs, rounds=args.own_gp_rounds)
+        clash = own_gp_seed_clash(args.seed, args.seeds, own)
+        if clash is not None:
+            ap.error(clash)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp, args.duration)
+    table = run_table(args.scene, out, args.seeds, args.seed, args.jobs, only, args.quiet, args.gp,
+                      args.duration, own)  # fmt: skip
     table["mismatches"] = [asdict(m) for m in MISMATCHES]
     atomic_write_text(out / "mismatch.json", json.dumps(table, indent=2) + "\n")
     md = table_markdown(table)
