@@ -17,11 +17,7 @@ ones its fit knows least. The recipe closes that loop in rounds (data aggregatio
 and stops when a round's on-policy roll_dd error ratio (GP rmse / nominal rmse on its own
 loop's data: each round's data differ, and the ratio is what the GP leaves of the nominal
 model's error there) is not ``min_gain`` (relative) below the previous round's, or after
-``rounds_max`` fits. The shipped model is the round whose own loop went best (``loop_rank``):
-the most successful runs, then the least mean roll tracking, the ratio only breaking ties
-(records without the loop's tracking). The offline error does not rank GPs the way their
-closed loops do (``docs/learning.md``, "Ranked by the loop"), and the loop is what the GP is
-for. Every model is also scored on other-seed randomised excitation
+``rounds_max`` fits; the shipped model is the round with the least ratio. Every model is also scored on other-seed randomised excitation
 data H (``heldout_seed``), the issue's held-out test.
 
 Each step is the ``skistunt collect`` / ``train`` command a user would type (so every data
@@ -43,7 +39,6 @@ import argparse
 import contextlib
 import io
 import json
-import math
 import shlex
 import sys
 import time
@@ -135,16 +130,6 @@ def _ratio(rec: RoundRecord) -> float:
     assert rec.onpolicy is not None
     m = rec.onpolicy["roll_dd"]
     return m["rmse_gp"] / m["rmse_nominal"] if m["rmse_nominal"] > 0 else 1.0
-
-
-def loop_rank(rec: RoundRecord) -> tuple[float, float, float]:
-    """Sort key, least first, of a round by its own loop (module docstring): (minus the
-    share of successful runs, mean roll tracking [deg] (inf if not recorded), ``_ratio``)."""
-    runs = rec.onpolicy_runs or {}
-    n = runs.get("runs") or 0
-    share = runs.get("success", 0) / n if n else 0.0
-    tracking = runs.get("roll_tracking_rms_deg_mean")
-    return (-share, math.inf if tracking is None else float(tracking), _ratio(rec))
 
 
 class Recipe:
@@ -269,7 +254,7 @@ class Recipe:
                 break
             data = [*data, d_r]
             model = self._train(r, data, gp0)
-        best = min(self.rounds, key=loop_rank)
+        best = min(self.rounds, key=_ratio)
         self.chosen = best.round
         self._record()
         chosen = self._finish(out / best.model)

@@ -40,40 +40,15 @@ def _with_out(argv: list[str], out: Path) -> list[str]:
 
 def test_shipped_twin_gp_is_the_recipe_with_its_defaults() -> None:
     """The shipped GP comes from ``skistunt gp-recipe`` at the recipe's own defaults (the
-    code that makes it is the code in the repository), and it is the round whose own loop
-    went best: no round had more successful runs, and of those that had as many none had a
-    lower roll_dd error ratio (its record predates the loop's roll tracking)."""
+    code that makes it is the code in the repository), and it chose its best round."""
     extra = load_model(SHIPPED).metadata.extra
     recipe = extra["recipe"]
     assert recipe["config"] == json.loads(json.dumps(asdict(RecipeConfig())))
-    rounds = {r["round"]: r for r in recipe["rounds"]}
-    chosen = rounds[recipe["chosen_round"]]
-
-    def share(r: dict) -> float:
-        return r["onpolicy_runs"]["success"] / r["onpolicy_runs"]["runs"]
-
-    def ratio(r: dict) -> float:
-        return r["onpolicy"]["roll_dd"]["rmse_gp"] / r["onpolicy"]["roll_dd"]["rmse_nominal"]
-
-    assert all(r["onpolicy_runs"].get("roll_tracking_rms_deg_mean") is None for r in rounds.values())
-    assert all(share(r) <= share(chosen) for r in rounds.values())
-    assert all(ratio(r) >= ratio(chosen) for r in rounds.values() if share(r) == share(chosen))
-
-
-def test_rounds_are_ranked_by_their_own_loop() -> None:
-    """``loop_rank``: more successful runs first, then less roll tracking, the offline ratio
-    last (whatever its value)."""
-    from scenarios.gp_recipe import RoundRecord, loop_rank
-
-    def rec(r: int, success: int, tracking: float | None, ratio: float) -> RoundRecord:
-        onpolicy = {"roll_dd": {"rmse_gp": ratio, "rmse_nominal": 1.0}}
-        runs = {"runs": 10, "success": success, "roll_tracking_rms_deg_mean": tracking}
-        return RoundRecord(round=r, model=f"gp-{r}.npz", n_train=1, onpolicy=onpolicy, onpolicy_runs=runs)
-
-    rounds = [rec(0, 9, 0.4, 0.3), rec(1, 10, 0.9, 0.9), rec(2, 10, 0.6, 0.95), rec(3, 10, 0.6, 0.5)]
-    assert min(rounds, key=loop_rank).round == 3
-    assert min(rounds[:3], key=loop_rank).round == 2
-    assert min([rec(0, 5, None, 0.7), rec(1, 5, None, 0.6)], key=loop_rank).round == 1
+    scores = {
+        r["round"]: r["onpolicy"]["roll_dd"]["rmse_gp"] / r["onpolicy"]["roll_dd"]["rmse_nominal"]
+        for r in recipe["rounds"]
+    }
+    assert recipe["chosen_round"] == min(scores, key=scores.__getitem__)
 
 
 def test_small_recipe_reproduces_its_shipped_file(tmp_path: Path) -> None:
