@@ -79,6 +79,15 @@ class RecipeConfig:
     min_gain: float = 0.05
     duration_s: float | None = None  # None: each scenario's own
 
+    def policy_seed_of(self, r: int) -> int:
+        """The first seed of round r's on-policy runs (r >= 1; its runs take ``runs`` seeds)."""
+        return self.policy_seed + 100 * (r - 1)
+
+    def policy_seed_span(self) -> tuple[int, int]:
+        """(first, last) seed any round's on-policy runs may take: rounds 1 .. rounds_max + 1
+        (the last model is scored on one more round of its own loop)."""
+        return self.policy_seed, self.policy_seed_of(self.rounds_max + 1) + self.runs - 1
+
     def __post_init__(self) -> None:
         for name in ("excitation_samples", "heldout_samples", "kernel_samples", "runs",
                      "samples", "max_samples", "rounds_max"):  # fmt: skip
@@ -180,7 +189,7 @@ class Recipe:
         sets = list(cfg.overrides) + ([f"duration_s={cfg.duration_s}"] if cfg.duration_s else [])
         argv = [
             "--plant", "twin", "--policy", ",".join(cfg.policy), "--runs", str(cfg.runs),
-            "--seed", str(cfg.policy_seed + 100 * (r - 1)), "--samples", str(cfg.samples),
+            "--seed", str(cfg.policy_seed_of(r)), "--samples", str(cfg.samples),
             "--gp", str(gp), "--features", cfg.features, "--quiet", "--out", str(path),
         ]  # fmt: skip
         for s in sets:

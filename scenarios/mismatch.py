@@ -110,12 +110,11 @@ class OwnGp:
 
 
 def own_gp_seed_clash(seed: int, seeds: int, own: OwnGp) -> str | None:
-    """Why the table's seeds [seed, seed + seeds) would reach the recipe's policy seeds
-    (``policy_seed + 100 r + i``, r < rounds, i < runs), or None if they do not."""
+    """Why the table's seeds [seed, seed + seeds) would reach the seeds the recipe's policy
+    runs take (``gp_recipe.RecipeConfig.policy_seed_span`` at ``own``'s sizes), or None."""
     from scenarios.gp_recipe import RecipeConfig
 
-    lo = RecipeConfig().policy_seed
-    hi = lo + 100 * (own.rounds - 1) + own.runs - 1
+    lo, hi = RecipeConfig(runs=own.runs, rounds_max=own.rounds).policy_seed_span()
     if seed <= hi and seed + seeds - 1 >= lo:
         return (f"--seed {seed} --seeds {seeds} reach seeds {lo}-{hi}, which --own-gp's recipe "
                 "drives to collect its data: choose seeds outside them")  # fmt: skip

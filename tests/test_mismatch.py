@@ -80,8 +80,21 @@ def test_own_gp_makes_one_gp_per_level_on_that_twin_and_runs_with_it(
     assert len(recipes) == 2
 
 
-def test_own_gp_refuses_seeds_its_recipe_drives(tmp_path: Path, capsys) -> None:
+@pytest.mark.parametrize("seed", ["995", "1303"])
+def test_own_gp_refuses_seeds_its_recipe_drives(tmp_path: Path, seed: str, capsys) -> None:
+    """The first policy seed, and the last one: with 3 rounds of 4 runs the recipe scores its
+    last model on a fourth round, seeds 1300-1303."""
     with pytest.raises(SystemExit) as exc:
-        main(["--out", str(tmp_path / "mm"), "--own-gp", "--seed", "995", "--seeds", "10"])
+        main(["--out", str(tmp_path / "mm"), "--own-gp", "--seed", seed, "--seeds", "10",
+              "--own-gp-runs", "4", "--own-gp-rounds", "3"])  # fmt: skip
     assert exc.value.code == 2
     assert "--own-gp's recipe" in capsys.readouterr().err
+
+
+def test_recipe_seed_span_holds_every_round_it_collects() -> None:
+    from scenarios.gp_recipe import RecipeConfig
+
+    cfg = RecipeConfig(runs=4, rounds_max=3)
+    lo, hi = cfg.policy_seed_span()
+    seeds = {cfg.policy_seed_of(r) + i for r in range(1, cfg.rounds_max + 2) for i in range(cfg.runs)}
+    assert min(seeds) == lo and max(seeds) == hi
