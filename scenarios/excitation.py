@@ -75,6 +75,7 @@ from control.params import TruckParams
 from learning.dataset import TargetSource
 from learning.samples import RAW_COLUMNS, Samples
 from learning.sensors import SensorFilterConfig, SensorLog, sensor_accelerations
+from scenarios.spec import TwinSpec
 from twin.interface import Command, Plant, PlantDivergedError, StartPose, TruckState
 
 PlantName = Literal["twin", "analytic"]
@@ -177,18 +178,23 @@ def nominal_params_for(plant: PlantName) -> TruckParams:
     return TruckParams.paper_nominal() if plant == "analytic" else TruckParams.paper_table1()
 
 
-def make_collect_plant(plant: PlantName, randomize: bool, sensor_noise: float = 0.0) -> Plant:
-    """A plant without obstacles: the twin (``TwinConfig(randomize=..., sensor_noise=...)``)
-    or the analytic plant with its training wheel and the paper's unmodeled terms."""
+def make_collect_plant(
+    plant: PlantName, randomize: bool, sensor_noise: float = 0.0, twin: TwinSpec | None = None
+) -> Plant:
+    """A plant without obstacles: the twin (``TwinConfig(randomize=..., sensor_noise=...)``,
+    and the mismatch keys of ``twin``: its mass, CoM height, friction, servo delay, phi_G
+    error) or the analytic plant with its training wheel and the paper's unmodeled terms."""
     if plant == "analytic":
-        if sensor_noise:
-            raise ValueError("the analytic plant has no sensor noise")
+        if sensor_noise or twin is not None:
+            raise ValueError("the analytic plant has no sensor noise or twin keys")
         from twin.analytic import AnalyticPlant, AnalyticPlantConfig
 
         return AnalyticPlant(AnalyticPlantConfig())
     from twin.mujoco_twin import TruckTwin, TwinConfig
 
-    return TruckTwin(TwinConfig(randomize=randomize, sensor_noise=sensor_noise))
+    kwargs = {} if twin is None else twin.twin_config_kwargs()
+    kwargs.update(randomize=randomize, sensor_noise=sensor_noise)
+    return TruckTwin(TwinConfig(**kwargs))
 
 
 class _Excitation:
@@ -585,6 +591,7 @@ def collect_excitation(
     targets: TargetSource = "true",
     sensor_filter: SensorFilterConfig | None = None,
     sensor_noise: float = 0.0,
+    twin: TwinSpec | None = None,
 ) -> ExcitationResult:
     """Run episodes until ``n_samples`` samples (see the module docstring).
 
@@ -593,7 +600,8 @@ def collect_excitation(
     without enough samples (every episode rolling over at once means a broken setup).
     ``targets="sensor"`` (the twin only) takes sensor targets through ``sensor_filter``
     and keeps the true rows beside them (``ExcitationResult.true_samples``);
-    ``sensor_noise`` scales the twin's sensor noise (``TwinConfig.sensor_noise``).
+    ``sensor_noise`` scales the twin's sensor noise (``TwinConfig.sensor_noise``); ``twin``
+    (the ``--set twin.KEY=VALUE`` keys) mismatches the twin (``make_collect_plant``).
     """
     if n_samples < 1:
         raise ValueError(f"n_samples must be >= 1, got {n_samples}")
@@ -601,7 +609,7 @@ def collect_excitation(
         raise ValueError("sensor targets need the twin (the analytic plant has no sensors)")
     cfg = config or ExcitationConfig()
     filt = sensor_filter or SensorFilterConfig()
-    plant = make_collect_plant(plant_name, randomize, sensor_noise)
+    plant = make_collect_plant(plant_name, randomize, sensor_noise, twin)
     limit = max_episodes if max_episodes is not None else 20 + n_samples // 10
     root = np.random.SeedSequence(seed)
     rows: list[list[float]] = []

@@ -14,7 +14,18 @@ ones its fit knows least. The recipe closes that loop in rounds (data aggregatio
               not seen, from its own loop); GP_r = GP_0's kernel conditioned on
               E + D_1 + ... + D_r (at most ``max_samples`` points, a seeded random subset)
 
-and stops when a round's on-policy roll_dd error ratio (GP rmse / nominal rmse on its own
+The twin keys of ``overrides`` (``twin.KEY=VALUE``: a mismatched truck) reach E and H too:
+a GP made for a truck learns and is scored on that truck's excitation, not a nominal one's.
+
+``state``: the frame of the data's state columns. ``"true"`` (the default): the twin's true
+state. ``"observed"``: the observation the controller queries the GP with, in every data
+set: E and H are collected with sensor targets (``collect --targets sensor``, whose files
+keep the true accelerations beside) and D_r with ``--state observed``, and every fit and
+score takes the true accelerations (``--targets true``) at the observed state. Only in this
+frame can a GP learn an observation error such as a miscalibrated balance angle
+(``scenarios.onpolicy``).
+
+The recipe stops when a round's on-policy roll_dd error ratio (GP rmse / nominal rmse on its own
 loop's data: each round's data differ, and the ratio is what the GP leaves of the nominal
 model's error there) is not ``min_gain`` (relative) below the previous round's, or after
 ``rounds_max`` fits; the shipped model is the round with the least ratio. Every model is also scored on other-seed randomised excitation
@@ -30,7 +41,7 @@ is written to ``DIR/gp.npz`` (and ``--ship PATH``) with the recipe and its comma
     skistunt gp-recipe --out DIR [--rounds-max R] [--runs N] [--samples N]
                        [--excitation-samples N] [--kernel-samples N] [--max-samples N]
                        [--features NAME] [--set KEY=VALUE ...] [--min-gain G]
-                       [--duration-s T] [--ship PATH] [--quiet]
+                       [--duration-s T] [--state true|observed] [--ship PATH] [--quiet]
 """
 
 from __future__ import annotations
@@ -42,7 +53,7 @@ import json
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -78,6 +89,28 @@ class RecipeConfig:
     rounds_max: int = 4
     min_gain: float = 0.05
     duration_s: float | None = None  # None: each scenario's own
+    state: str = "true"  # the data's state columns: "true" or "observed" (module docstring)
+
+    @property
+    def twin_overrides(self) -> tuple[str, ...]:
+        """The ``twin.*`` keys of ``overrides``: the truck, for E and H as for D_r."""
+        return tuple(o for o in self.overrides if o.partition("=")[0].strip().startswith("twin."))
+
+    @property
+    def targets(self) -> str | None:
+        """The target source every fit and score pools (None: each file's own)."""
+        return "true" if self.state == "observed" else None
+
+    @classmethod
+    def recorded(cls, config: dict[str, Any]) -> RecipeConfig:
+        """The config a ``recipe.json`` (or a model's ``metadata.extra``) records; a key the
+        record lacks (a field added later) takes its default, the value every recipe run
+        before it had. ``ValueError`` for a key the config does not have."""
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(config) - names)
+        if unknown:
+            raise ValueError(f"recipe config: unknown key(s) {', '.join(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in config.items()})
 
     def policy_seed_of(self, r: int) -> int:
         """The first seed of round r's on-policy runs (r >= 1; its runs take ``runs`` seeds)."""
@@ -99,6 +132,8 @@ class RecipeConfig:
             raise ValueError("policy: give at least one scenario")
         if self.duration_s is not None and not self.duration_s > 1.0:
             raise ValueError(f"duration_s must be > 1 s, got {self.duration_s}")
+        if self.state not in ("true", "observed"):
+            raise ValueError(f"state must be true or observed, got {self.state!r}")
 
 
 @dataclass
@@ -114,14 +149,16 @@ class RoundRecord:
     onpolicy_runs: dict[str, Any] | None = None  # success / outcomes of that collection
 
 
-def _metrics(model_path: Path, data_path: Path) -> dict[str, Any]:
+def _metrics(model_path: Path, data_path: Path, targets: str | None = None) -> dict[str, Any]:
     """Per output: rmse of the nominal model and of nominal + GP, the cut, 2-sigma
-    coverage (exact posterior, the observation noise included)."""
+    coverage (exact posterior, the observation noise included), against the data's
+    ``targets`` (None: its own)."""
     from learning.io import load_dataset, load_model
     from learning.residuals import TARGET_NAMES
     from scenarios.learning_cli import evaluate_model_on
 
-    m, ds = evaluate_model_on(load_model(model_path), load_dataset(data_path), path=data_path)
+    m, ds = evaluate_model_on(load_model(model_path), load_dataset(data_path), path=data_path,
+                              targets=targets)  # fmt: skip
     out: dict[str, Any] = {"n": len(ds)}
     for o, name in enumerate(TARGET_NAMES):
         rn, rg = float(m.rmse_nominal[o]), float(m.rmse_gp[o])
@@ -190,7 +227,8 @@ class Recipe:
         argv = [
             "--plant", "twin", "--policy", ",".join(cfg.policy), "--runs", str(cfg.runs),
             "--seed", str(cfg.policy_seed_of(r)), "--samples", str(cfg.samples),
-            "--gp", str(gp), "--features", cfg.features, "--quiet", "--out", str(path),
+            "--gp", str(gp), "--features", cfg.features, "--state", cfg.state, "--quiet",
+            "--out", str(path),
         ]  # fmt: skip
         for s in sets:
             argv += ["--set", s]
@@ -215,6 +253,8 @@ class Recipe:
         cfg = self.cfg
         path = self.out / f"gp-{r}.npz"
         argv = [str(p) for p in data] + ["--features", cfg.features, "--quiet", "--out", str(path)]
+        if cfg.targets is not None:
+            argv += ["--targets", cfg.targets]
         if kernel is None:
             argv += ["--max-samples", str(cfg.kernel_samples)]
         else:
@@ -230,9 +270,13 @@ class Recipe:
         ex, ho = out / "excitation.npz", out / "heldout.npz"
         for path, n, seed in ((ex, cfg.excitation_samples, cfg.excitation_seed),
                               (ho, cfg.heldout_samples, cfg.heldout_seed)):  # fmt: skip
-            self._cli("collect", ["--plant", "twin", "--randomize", "--samples", str(n),
-                                  "--seed", str(seed), "--features", cfg.features, "--quiet",
-                                  "--out", str(path)], path)  # fmt: skip
+            argv = ["--plant", "twin", "--randomize", "--samples", str(n), "--seed", str(seed),
+                    "--features", cfg.features, "--quiet", "--out", str(path)]  # fmt: skip
+            if cfg.state == "observed":
+                argv += ["--targets", "sensor"]
+            for o in cfg.twin_overrides:
+                argv += ["--set", o]
+            self._cli("collect", argv, path)
         self._say("excitation and held-out data collected")
         gp0 = self._train(0, [ex], None)
         data = [ex]
@@ -240,7 +284,7 @@ class Recipe:
         for r in range(1, cfg.rounds_max + 2):
             rec = self._new_round(r - 1, model, data, ho)
             d_r, runs = self._collect_policy(r, model)
-            rec.onpolicy, rec.onpolicy_runs = _metrics(model, d_r), runs
+            rec.onpolicy, rec.onpolicy_runs = _metrics(model, d_r, cfg.targets), runs
             self._record()
             e = _ratio(rec)
             self._say(
@@ -275,7 +319,7 @@ class Recipe:
 
         n = load_model(model).n_train
         rec = RoundRecord(round=r, model=model.name, n_train=n, data=[p.name for p in data],
-                          heldout=_metrics(model, ho))  # fmt: skip
+                          heldout=_metrics(model, ho, self.cfg.targets))  # fmt: skip
         self.rounds.append(rec)
         self._record()
         return rec
@@ -324,6 +368,9 @@ def _parser() -> argparse.ArgumentParser:
                     "--set none for the defaults)")  # fmt: skip
     ap.add_argument("--min-gain", type=float, default=d.min_gain)
     ap.add_argument("--duration-s", type=float, default=None)
+    ap.add_argument("--state", choices=("true", "observed"), default=d.state,
+                    help="the data's state columns: the twin's true state, or the observation "
+                    "the controller queries with (every data set; the accelerations are true)")  # fmt: skip
     ap.add_argument("--ship", default=None, metavar="PATH", help="also write the chosen model here")
     ap.add_argument("--quiet", action="store_true")
     return ap
@@ -348,7 +395,7 @@ def _recipe(argv: list[str]) -> int:
             policy=tuple(n.strip() for n in args.policy.split(",") if n.strip()),
             runs=args.runs, samples=args.samples, overrides=overrides,
             max_samples=args.max_samples, rounds_max=args.rounds_max, min_gain=args.min_gain,
-            duration_s=args.duration_s,
+            duration_s=args.duration_s, state=args.state,
         )  # fmt: skip
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -359,7 +406,11 @@ def _recipe(argv: list[str]) -> int:
     old = out / "recipe.json"
     if old.exists():
         prev = json.loads(old.read_text()).get("config")
-        if prev is not None and prev != json.loads(json.dumps(asdict(cfg))):
+        try:
+            same = prev is None or RecipeConfig.recorded(prev) == cfg
+        except (TypeError, ValueError):
+            same = False
+        if not same:
             raise UsageError(f"{out}: holds a recipe with another config; use a new --out")
     command = f"{PROG} gp-recipe {shlex.join(argv)}"
     try:

@@ -8,10 +8,11 @@
                      [--features causal|causal_no_rate|causal_body|paper]
                      [--nominal simplified|extended] [--stride K] [--episode-s T]
                      [--targets true|sensor] [--sensor-noise S] [--planar accelerometer|kinematic]
-                     [--quiet] --out FILE.npz
+                     [--set twin.KEY=VALUE ...] [--quiet] --out FILE.npz
     skistunt collect --policy SCENARIO[,SCENARIO...] [--runs N] [--gp MODEL.npz]
                      [--speeds V[,V...]] [--set KEY=VALUE ...] [--samples N] [--seed S]
-                     [--stride K] [--quiet] --out FILE.npz      (on-policy: scenarios.onpolicy)
+                     [--stride K] [--state true|observed] [--quiet] --out FILE.npz
+                                                                (on-policy: scenarios.onpolicy)
     skistunt train DATA.npz [DATA.npz ...] --out MODEL.npz [--features ...] [--nominal ...]
                    [--targets true|sensor] [--max-samples N] [--holdout DATA2.npz] [--seed S]
                    [--store-factors] [--keep-training-wheel] [--hyperparameters-from MODEL.npz]
@@ -140,6 +141,7 @@ def _collect(argv: list[str]) -> int:
     from learning.residuals import NOMINAL_VARIANTS
     from learning.sensors import PLANAR_SOURCES, SensorFilterConfig
     from scenarios.excitation import ExcitationConfig, collect_excitation, excitation_info
+    from scenarios.onpolicy import STATE_SOURCES
 
     ap = _Parser(prog=f"{PROG} collect", description="collect excitation data on a plant")
     ap.add_argument("--plant", choices=("twin", "analytic"), default="twin")
@@ -161,13 +163,18 @@ def _collect(argv: list[str]) -> int:
                     help="with --policy: the controller uses this GP (default: none)")  # fmt: skip
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="with --policy: override a key of every scenario, e.g. "
-                    "vehicle.speed_mps=1.5 (repeatable)")  # fmt: skip
+                    "vehicle.speed_mps=1.5; for excitation only twin.* keys, the twin's "
+                    "mismatch, e.g. twin.phi_g_error_deg=3 (repeatable)")  # fmt: skip
     ap.add_argument("--speeds", default=None, metavar="V[,V...]",
                     help="with --policy: run every scenario at each of these speeds [m/s] "
                     "(a line reference is scaled with it)")  # fmt: skip
     ap.add_argument("--targets", choices=TARGET_SOURCES, default="true",
                     help="features and targets from the true state, or from the observation "
                     "and the raw sensors a real truck has (the twin; the true rows kept beside)")  # fmt: skip
+    ap.add_argument("--state", choices=STATE_SOURCES, default="true",
+                    help="with --policy: the samples' state columns from the true state or from "
+                    "the observation the controller queries with (the accelerations are the "
+                    "true state's either way; scenarios.onpolicy)")  # fmt: skip
     ap.add_argument("--sensor-noise", type=_nonnegative_float, default=None, metavar="S",
                     help="multiplier of the twin's sensor noise (default 0)")  # fmt: skip
     ap.add_argument("--planar", choices=PLANAR_SOURCES, default=None,
@@ -192,8 +199,11 @@ def _collect(argv: list[str]) -> int:
         return _collect_on_policy(args, argv, out)
     if args.gp is not None:
         raise UsageError("--gp needs --policy (excitation runs use no controller)")
-    if args.overrides or args.speeds is not None:
-        raise UsageError("--set / --speeds need --policy (they change the scenarios)")
+    if args.speeds is not None:
+        raise UsageError("--speeds needs --policy (it changes the scenarios)")
+    if args.state != "true":
+        raise UsageError("--state needs --policy (excitation: --targets sensor takes the observation)")
+    twin = _excitation_twin(args)
     if args.samples > 1_000_000:
         raise UsageError(f"--samples {args.samples}: at most 1000000")
     if args.randomize and args.plant == "analytic":
@@ -218,6 +228,7 @@ def _collect(argv: list[str]) -> int:
         res = collect_excitation(
             args.plant, args.samples, args.seed, randomize=args.randomize, config=cfg,
             progress=not args.quiet, targets=args.targets, sensor_filter=filt, sensor_noise=noise,
+            twin=twin,
         )  # fmt: skip
     except RuntimeError as exc:  # every episode failing: the setup, not the input
         print(f"{PROG}: collect failed: {exc}", file=sys.stderr)
@@ -226,7 +237,7 @@ def _collect(argv: list[str]) -> int:
     info = excitation_info(
         res, cfg, plant=args.plant, randomize=args.randomize, seed=args.seed,
         command=_command_line("collect", argv), wall_s=round(wall, 3), targets=args.targets,
-        sensor_noise=noise,
+        sensor_noise=noise, overrides=list(args.overrides),
         **({"sensor_filter": asdict(filt)} if args.targets == "sensor" else {}),
     )  # fmt: skip
     ds = make_dataset(
@@ -252,6 +263,22 @@ def _collect(argv: list[str]) -> int:
     if ds.true_samples is not None:
         _print_sensor_agreement(ds)
     return EXIT_OK
+
+
+def _excitation_twin(args: argparse.Namespace) -> Any:
+    """The twin keys of an excitation collect's ``--set`` (``scenarios.spec.TwinSpec``), or
+    None without any; ``twin.randomize`` / ``twin.sensor_noise`` have their own flags."""
+    if not args.overrides:
+        return None
+    if args.plant != "twin":
+        raise UsageError("--set twin.KEY=VALUE needs --plant twin")
+    from scenarios.spec import twin_spec_from_overrides
+
+    for item in args.overrides:
+        key = item.partition("=")[0].strip()
+        if key in ("twin.randomize", "twin.sensor_noise"):
+            raise UsageError(f"--set {key}: use --{key[5:].replace('_', '-')} for excitation runs")
+    return twin_spec_from_overrides(args.overrides)
 
 
 def _print_sensor_agreement(ds: Any) -> None:
@@ -332,7 +359,7 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
 
     samples, logs = collect_on_policy(
         specs, seeds, plant=args.plant, use_gp=gp is not None, gp_path=gp,
-        stride=args.stride or 4, on_run=report,
+        stride=args.stride or 4, state=args.state, on_run=report,
     )  # fmt: skip
     if len(samples) > args.samples:  # an even random subset, in time order
         keep = np.sort(
@@ -348,6 +375,7 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
         "overrides": list(args.overrides),
         "speeds": speeds,
         "stride": args.stride or 4,
+        "state": args.state,
         "command": _command_line("collect", argv),
         "wall_s": round(wall, 3),
         "runs": [asdict(lg) for lg in logs],
@@ -359,7 +387,8 @@ def _collect_on_policy(args: argparse.Namespace, argv: list[str], out: Path) -> 
         nominal_variant=args.nominal,
         seeds=tuple(seeds),
         model_hash=model_file_hash() if args.plant == "twin" else "analytic-paper",
-        source=f"scenarios.onpolicy on the {args.plant} plant: {', '.join(names)}",
+        source=f"scenarios.onpolicy on the {args.plant} plant: {', '.join(names)}"
+        + (" (observed state)" if args.state == "observed" else ""),
         info=info,
     )
     save_dataset(out, ds)

@@ -3,7 +3,8 @@ not the truck the nominal model describes.
 
     python -m scenarios.mismatch --out DIR [--scene twin-obstacle] [--seeds 10] [--seed 1]
                                  [--jobs 2] [--only NAME,...] [--gp FILE] [--duration S]
-                                 [--own-gp [--own-gp-runs N] [--own-gp-rounds R]] [--quiet]
+                                 [--own-gp [--own-gp-runs N] [--own-gp-rounds R]
+                                  [--own-gp-state true|observed]] [--quiet]
 
 Each mismatch (``MISMATCHES``: mass, CoM height, balance-angle calibration, tyre friction,
 servo delay) is a twin key of the scenario files set to each of its levels, on top of the
@@ -20,9 +21,12 @@ roll-rate bound. The nominal twin (no mismatch) is the first row.
 that the GP learns the error of the truck it drives, and the shipped GP was made on the nominal
 twin (randomised), so on a mismatched truck it is another truck's correction. For each level
 the GP recipe (``skistunt gp-recipe``, ``scenarios.gp_recipe``) runs on that twin, as a user
-would on a new truck: the shared randomised excitation, then on-policy rounds on this twin
+would on a new truck: randomised excitation of this twin, then on-policy rounds on it
 with the GP in the loop, without the integral terms (``--own-gp-runs`` runs per scenario and
-round, at most ``--own-gp-rounds`` fits), into ``DIR/own-gp/<mismatch>-<level>/``. Its policy
+round, at most ``--own-gp-rounds`` fits), into ``DIR/own-gp/<mismatch>-<level>/``.
+``--own-gp-state observed`` makes the recipe's data in the frame the controller queries with
+(``gp-recipe --state observed``), into ``DIR/own-gp-observed/`` and controllers of their own:
+a balance-angle error is an error of the observation, which only that frame shows. Its policy
 runs use seeds from ``gp_recipe.RecipeConfig.policy_seed`` on, which the table's seeds must not
 reach (the scene is one of the policy's). Each level is then one sweep per controller (its GP
 differs per level), into ``DIR/<controller>/<mismatch>/<level>/``.
@@ -41,7 +45,7 @@ import json
 import math
 import statistics
 import sys
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -102,11 +106,27 @@ class OwnGp:
 
     runs: int = 4
     rounds: int = 3
+    state: str = "true"  # the recipe's --state: the data's state columns, "true" or "observed"
 
     def recipe_argv(self, out: Path, key: str, level: float) -> list[str]:
         """``skistunt gp-recipe`` arguments for the twin with ``key`` = ``level``."""
         return ["--out", str(out), "--runs", str(self.runs), "--rounds-max", str(self.rounds),
-                "--set", "controller.integral=false", "--set", f"{key}={level:g}", "--quiet"]  # fmt: skip
+                "--set", "controller.integral=false", "--set", f"{key}={level:g}",
+                "--state", self.state, "--quiet"]  # fmt: skip
+
+    def controllers(self) -> tuple[Controller, ...]:
+        """``OWN_GP_CONTROLLERS``, labelled with the data's state when it is observed (their
+        sweeps go to folders of their own)."""
+        if self.state == "true":
+            return OWN_GP_CONTROLLERS
+        return tuple(replace(c, label=c.label.replace("own GP", f"own GP ({self.state} state)"))
+                     for c in OWN_GP_CONTROLLERS)  # fmt: skip
+
+    def folder(self, out: Path, mm: Mismatch, level: float) -> Path:
+        """Where the recipe for ``mm`` = ``level`` runs: ``DIR/own-gp/<mismatch>-<level>/``,
+        in ``own-gp-observed`` for observed-state data (a recipe folder holds one config)."""
+        root = "own-gp" if self.state == "true" else f"own-gp-{self.state}"
+        return out / root / f"{_slug(mm.name)}-{level:g}"
 
 
 def own_gp_seed_clash(seed: int, seeds: int, own: OwnGp) -> str | None:
@@ -176,7 +196,7 @@ def own_gp_model(out: Path, mm: Mismatch, level: float, own: OwnGp, quiet: bool)
     reused: the recipe skips what exists)."""
     from scenarios.gp_recipe import main as recipe
 
-    folder = out / "own-gp" / f"{_slug(mm.name)}-{level:g}"
+    folder = own.folder(out, mm, level)
     model = folder / "gp.npz"
     if not model.exists():
         argv = own.recipe_argv(folder, mm.key, level)
@@ -192,13 +212,13 @@ def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set
               quiet: bool, gp: str | None = None, duration_s: float | None = None,
               own: OwnGp | None = None) -> dict[str, Any]:  # fmt: skip
     """Run every sweep (skipping finished cases) and return the table (``mismatch.json``);
-    ``duration_s``: every run's duration [s] (None: the scene's); ``own``: add the
-    ``OWN_GP_CONTROLLERS`` with a GP made on each level's twin (module docstring)."""
+    ``duration_s``: every run's duration [s] (None: the scene's); ``own``: add its
+    ``controllers`` with a GP made on each level's twin (module docstring)."""
     from control.config import ControllerConfig
     from scenarios.cli import main as cli
 
     rate_max = math.degrees(ControllerConfig().safety.roll_rate_max)
-    controllers = CONTROLLERS + (OWN_GP_CONTROLLERS if own is not None else ())
+    controllers = CONTROLLERS + (own.controllers() if own is not None else ())
     table: dict[str, Any] = {"scene": scene, "seeds": seeds, "seed": seed, "gp": gp or "default",
                              "duration_s": duration_s, "roll_rate_max_deg_s": rate_max,
                              "own_gp": None if own is None else asdict(own),
@@ -220,7 +240,7 @@ def run_table(scene: str, out: Path, seeds: int, seed: int, jobs: int, only: set
             if own is not None:
                 model = own_gp_model(out, mm, level, own, quiet)
                 row["own_gp_model"] = str(model)
-                for c in OWN_GP_CONTROLLERS:
+                for c in own.controllers():
                     folder = out / _slug(c.label) / _slug(mm.name) / f"{level:g}"
                     say = None if quiet else f"{mm.name} {level:g} / {c.label}"
                     runs = _sweep(cli, scene, folder, f"{mm.key}={level}", seeds, seed, jobs, c,
@@ -247,8 +267,9 @@ def table_markdown(table: dict[str, Any]) -> str:
     if table.get("own_gp") is not None:
         lines.append(
             "\n\"own GP\": a GP the recipe made on that level's twin (`--own-gp`; the models are "
-            "`own-gp/<mismatch>-<level>/gp.npz`); \"GP\": the plant's shipped GP, made on the "
-            "nominal twin."
+            f"`{OwnGp(**table['own_gp']).folder(Path(), MISMATCHES[0], 0).parent}/<mismatch>-<level>/gp.npz`, "
+            f"data in the {table['own_gp'].get('state', 'true')} state); \"GP\": the plant's "
+            "shipped GP, made on the nominal twin."
         )
     for integral in (True, False):
         pair = [c for c in controllers if c.integral == integral]
@@ -285,6 +306,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="--own-gp: policy runs per scenario and round")  # fmt: skip
     ap.add_argument("--own-gp-rounds", type=int, default=OwnGp.rounds, metavar="R",
                     help="--own-gp: at most this many on-policy fits")  # fmt: skip
+    ap.add_argument("--own-gp-state", choices=("true", "observed"), default=OwnGp.state,
+                    help="--own-gp: the recipe's --state (observed: the data in the frame the "
+                    "controller queries with, so a calibration error can be learnt)")  # fmt: skip
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     names = {m.name for m in MISMATCHES}
@@ -299,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.own_gp:
         if args.own_gp_runs < 1 or args.own_gp_rounds < 1:
             ap.error("--own-gp-runs and --own-gp-rounds must be >= 1")
-        own = OwnGp(runs=args.own_gp_runs, rounds=args.own_gp_rounds)
+        own = OwnGp(runs=args.own_gp_runs, rounds=args.own_gp_rounds, state=args.own_gp_state)
         clash = own_gp_seed_clash(args.seed, args.seeds, own)
         if clash is not None:
             ap.error(clash)

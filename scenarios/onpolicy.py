@@ -18,6 +18,16 @@ only on two wheels without a collision (at the three states), every ``stride``-t
 those where the training wheel touched at one of the three states are kept but flagged.
 (The excitation checks the training wheel at every physics step; stepping the run that
 finely would change it.)
+
+State columns (``StateSource``). ``"true"``: the state columns are the true state at the
+window's centre. ``"observed"``: they are the observation the plant returned there (what the
+controller queries the GP with: noise, delay and calibration errors included), and the
+steer rate is the observed steer's change over the window; the accelerations stay the true
+state's central differences in both. A residual is the true acceleration less the nominal
+model at the state the controller holds, so only in the observed frame does a calibration
+error show in the data: with a balance-angle error the observed roll is the true one less a
+constant, the nominal model is evaluated at the wrong roll, and the GP learns the
+difference (in the true frame that twin's data are a nominal truck's).
 """
 
 from __future__ import annotations
@@ -27,28 +37,49 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 
-from learning.samples import Samples
+from learning.samples import RAW_COLUMNS, Samples
 from scenarios.excitation import physics_timestep, sample_row
 from scenarios.spec import ScenarioSpec
 from twin.interface import Command, Plant, TruckState
+
+StateSource = Literal["true", "observed"]
+STATE_SOURCES: tuple[str, ...] = get_args(StateSource)
+
+
+def observed_sample_row(
+    oa: TruckState, oc: TruckState, ob: TruckState, sa: TruckState, sc: TruckState, sb: TruckState,
+    cmd: Command,
+) -> list[float]:  # fmt: skip
+    """One ``RAW_COLUMNS`` row in the observed frame (module docstring): the state columns
+    of the observation ``oc`` at the window's centre, the steer rate from the observations
+    ``oa``, ``ob`` at its ends, the accelerations from the true states ``sa``, ``sb``."""
+    row = dict(zip(RAW_COLUMNS, sample_row(sa, sc, sb, cmd), strict=True))
+    row.update({k: float(getattr(oc, k)) for k in TruckState.field_names()})
+    row["steer_rate"] = (ob.steer - oa.steer) / (sb.t - sa.t)
+    return [row[c] for c in RAW_COLUMNS]
 
 
 class SamplingPlant:
     """A ``Plant`` that behaves as the wrapped one and keeps residual samples.
 
     ``rows`` (list of ``RAW_COLUMNS`` rows) and ``training_wheel`` (list of bool) grow by
-    at most one sample per ``advance``. All other attributes are the wrapped plant's.
+    at most one sample per ``advance``; ``state`` picks the frame of their state columns
+    (module docstring). All other attributes are the wrapped plant's.
     """
 
-    def __init__(self, plant: Plant, stride: int = 1) -> None:
+    def __init__(self, plant: Plant, stride: int = 1, state: StateSource = "true") -> None:
         if stride < 1:
             raise ValueError(f"stride must be >= 1, got {stride}")
+        if state not in STATE_SOURCES:
+            raise ValueError(f"unknown state source {state!r}; known: {', '.join(STATE_SOURCES)}")
         self._plant = plant
         self.stride = stride
+        self.state = state
+        self._obs: TruckState | None = None  # the observation the last reset / advance returned
         self.rows: list[list[float]] = []
         self.training_wheel: list[bool] = []
         self._cmd = Command(speed=0.0, steer=0.0)
@@ -60,7 +91,8 @@ class SamplingPlant:
 
     def reset(self, start: Any, seed: int = 0) -> TruckState:
         self._period = 0
-        return self._plant.reset(start, seed=seed)
+        self._obs = self._plant.reset(start, seed=seed)
+        return self._obs
 
     def apply(self, command: Command) -> None:
         self._cmd = command
@@ -70,19 +102,24 @@ class SamplingPlant:
         plant = self._plant
         self._period += 1
         n = round(dt / self._dt_phys)
-        if n < 2 or n % 2 or abs(n * self._dt_phys - dt) > 1e-9 or self._period % self.stride:
-            return plant.advance(dt)
+        oa = self._obs
+        if n < 2 or n % 2 or abs(n * self._dt_phys - dt) > 1e-9 or self._period % self.stride or oa is None:
+            self._obs = plant.advance(dt)
+            return self._obs
         # Two half periods. With the twin's 2 ms step and 20 ms period each half is one of
         # its 5-step drive-refresh chunks, so the run is the one an unwrapped plant gives
         # (and its sensor noise is keyed by time, not by the number of advances).
         sa, f0 = plant.true_state(), plant.flags()
-        plant.advance(0.5 * dt)
+        oc = plant.advance(0.5 * dt)
         sc, f1 = plant.true_state(), plant.flags()
-        obs = plant.advance(0.5 * dt)
+        obs = self._obs = plant.advance(0.5 * dt)
         sb, f2 = plant.true_state(), plant.flags()
         flags = (f0, f1, f2)
         if all(f.two_wheel and not f.collided and not f.rolled_over for f in flags):
-            row = sample_row(sa, sc, sb, self._cmd)
+            if self.state == "observed":
+                row = observed_sample_row(oa, oc, obs, sa, sc, sb, self._cmd)
+            else:
+                row = sample_row(sa, sc, sb, self._cmd)
             if all(math.isfinite(v) for v in row):
                 self.rows.append(row)
                 self.training_wheel.append(any(f.training_wheel for f in flags))
@@ -153,11 +190,13 @@ def collect_on_policy(
     use_gp: bool = False,
     gp_path: Path | None = None,
     stride: int = 4,
+    state: StateSource = "true",
     on_run: Callable[[PolicyRunLog], None] | None = None,
 ) -> tuple[Samples, list[PolicyRunLog]]:
     """Run every scenario of ``specs`` (:func:`policy_specs`) with every seed and return
     the pooled samples and one log per run. ``use_gp`` / ``gp_path``: the controller that
-    drives (no GP by default: the first round of data aggregation)."""
+    drives (no GP by default: the first round of data aggregation); ``state``: the frame of
+    the samples' state columns (``SamplingPlant``)."""
     from scenarios.runner import RunOptions, run_scenario
 
     parts: list[Samples] = []
@@ -167,7 +206,7 @@ def collect_on_policy(
             wrapped: list[SamplingPlant] = []
 
             def wrap(p: Plant, into: list[SamplingPlant] = wrapped) -> Plant:
-                into.append(SamplingPlant(p, stride=stride))
+                into.append(SamplingPlant(p, stride=stride, state=state))
                 return into[-1]  # type: ignore[return-value]
 
             with tempfile.TemporaryDirectory(prefix="skistunt-onpolicy-") as tmp:

@@ -73,18 +73,8 @@ def make_plant(spec: ScenarioSpec, plant_name: str) -> Plant:
         return AnalyticPlant(cfg, obs)
     from twin.mujoco_twin import TruckTwin, TwinConfig
 
-    tw = spec.twin
-    kwargs: dict[str, Any] = {
-        "randomize": tw.randomize,
-        "mass_scale": tw.mass_scale,
-        "com_height_scale": tw.com_height_scale,
-        "phi_g_error": math.radians(tw.phi_g_error_deg),
-    }
-    for key in ("friction", "servo_delay_s", "sensor_noise"):
-        if getattr(tw, key) is not None:
-            kwargs[key] = getattr(tw, key)
     r = ramp(spec)
-    return TruckTwin(TwinConfig(**kwargs), obstacles=obs, ramps=[r] if r else [])
+    return TruckTwin(TwinConfig(**spec.twin.twin_config_kwargs()), obstacles=obs, ramps=[r] if r else [])
 
 
 def nominal_params(plant_name: str) -> TruckParams:

@@ -244,6 +244,20 @@ class TwinSpec:
     sensor_noise: float | None = None
     phi_g_error_deg: float = 0.0
 
+    def twin_config_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``twin.mujoco_twin.TwinConfig`` (radians for the phi_G
+        error; keys left at ``None`` keep the twin's own values)."""
+        kwargs: dict[str, Any] = {
+            "randomize": self.randomize,
+            "mass_scale": self.mass_scale,
+            "com_height_scale": self.com_height_scale,
+            "phi_g_error": math.radians(self.phi_g_error_deg),
+        }
+        for key in ("friction", "servo_delay_s", "sensor_noise"):
+            if getattr(self, key) is not None:
+                kwargs[key] = getattr(self, key)
+        return kwargs
+
 
 @dataclass(frozen=True)
 class SuccessSpec:
@@ -426,6 +440,34 @@ def _one_line(s: str) -> str:
     return " ".join(s.split())
 
 
+def _twin_spec(tt: _Table) -> TwinSpec:
+    """The ``[twin]`` table, validated."""
+    twin = TwinSpec(
+        randomize=tt.bool("randomize", False),
+        friction=tt.float("friction", None, gt=0.0),
+        mass_scale=tt.float("mass_scale", 1.0, gt=0.0),
+        com_height_scale=tt.float("com_height_scale", 1.0, ge=0.5, le=1.5),
+        servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
+        sensor_noise=tt.float("sensor_noise", None, ge=0.0),
+        phi_g_error_deg=tt.float("phi_g_error_deg", 0.0, ge=-10.0, le=10.0),
+    )
+    tt.done()
+    return twin
+
+
+def twin_spec_from_overrides(overrides: typing.Iterable[str], where: str = "--set") -> TwinSpec:
+    """A :class:`TwinSpec` from ``twin.KEY=VALUE`` strings alone (runs without a scenario:
+    excitation); any other key raises ``ScenarioError`` naming it."""
+    items = list(overrides)
+    for item in items:
+        key = item.partition("=")[0].strip()
+        if not key.startswith("twin."):
+            raise ScenarioError(f"{where} {item!r}: only twin.* keys apply here (no scenario)")
+    data: dict[str, Any] = {"twin": {}}
+    touched = apply_overrides(data, items)
+    return _twin_spec(_Table(data["twin"], "twin", _Ctx(where, touched)))
+
+
 def parse_scenario(
     data: dict[str, Any], where: str = "scenario", *, override_keys: frozenset[str] = frozenset()
 ) -> ScenarioSpec:
@@ -543,17 +585,7 @@ def parse_scenario(
             f'= "{initiation.kind}" needs start.mode = "four-wheel", got "{start.mode}"',
         )
 
-    tt = _Table(top.raw("twin", {}), "twin", ctx)
-    twin = TwinSpec(
-        randomize=tt.bool("randomize", False),
-        friction=tt.float("friction", None, gt=0.0),
-        mass_scale=tt.float("mass_scale", 1.0, gt=0.0),
-        com_height_scale=tt.float("com_height_scale", 1.0, ge=0.5, le=1.5),
-        servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
-        sensor_noise=tt.float("sensor_noise", None, ge=0.0),
-        phi_g_error_deg=tt.float("phi_g_error_deg", 0.0, ge=-10.0, le=10.0),
-    )
-    tt.done()
+    twin = _twin_spec(_Table(top.raw("twin", {}), "twin", ctx))
     st = _Table(top.raw("success", {}), "success", ctx)
     success = SuccessSpec(min_two_wheel_s=st.float("min_two_wheel_s", 0.0, ge=0.0))
     st.done()

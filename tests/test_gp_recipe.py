@@ -43,7 +43,7 @@ def test_shipped_twin_gp_is_the_recipe_with_its_defaults() -> None:
     code that makes it is the code in the repository), and it chose its best round."""
     extra = load_model(SHIPPED).metadata.extra
     recipe = extra["recipe"]
-    assert recipe["config"] == json.loads(json.dumps(asdict(RecipeConfig())))
+    assert RecipeConfig.recorded(recipe["config"]) == RecipeConfig()
     scores = {
         r["round"]: r["onpolicy"]["roll_dd"]["rmse_gp"] / r["onpolicy"]["roll_dd"]["rmse_nominal"]
         for r in recipe["rounds"]
@@ -57,7 +57,7 @@ def test_small_recipe_reproduces_its_shipped_file(tmp_path: Path) -> None:
     held-out excitation data agree with the shipped file's to a small fraction of the
     posterior's own standard deviation (the runs are deterministic; the tolerance only
     allows BLAS round-off between machines), and its record has every round scored."""
-    small = load_model(SMALL).metadata.extra["recipe"]["config"]
+    small = json.loads(json.dumps(asdict(RecipeConfig.recorded(load_model(SMALL).metadata.extra["recipe"]["config"]))))
     full = json.loads(json.dumps(asdict(RecipeConfig())))
     assert {k: v for k, v in small.items() if k not in SIZES} == {
         k: v for k, v in full.items() if k not in SIZES
