@@ -58,6 +58,7 @@ LEAN_OFFSET_TAU = 2.0  # [s] low-pass of the lean-offset estimate (a few turns' 
 LEAN_OFFSET_STEADY_RATE = math.radians(5.0)  # [rad/s] estimated only while the roll is this steady
 LEAN_OFFSET_MAX = math.radians(2.0)  # [rad] bound of the estimate
 LEAN_OFFSET_STEP = math.radians(0.1)  # [rad] plans see it in these steps (their cache keys)
+MIN_SIDE_FRACTION = 0.1  # the estimate leaves each side of the plan band at least this share of its lean
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
@@ -398,10 +399,16 @@ class Guidance:
     def _planning_band(self, lean_offset: float) -> RollBand:
         """The plan band as the model sees this truck: at roll phi it turns like the model at
         phi - delta. Only narrowed (like the GP's correction, ``two_wheel_turns``): a wrong
-        estimate may cost a plan time, never ask a turn the model says the truck cannot make."""
+        estimate may cost a plan time, never ask a turn the model says the truck cannot make.
+        And, as there, never past a tenth of a side's lean: the planner must always be able
+        to turn both ways (a band edge shifted through zero lean would leave a side no turn
+        at all, which no plan can use), and the estimate is bounded, a guess at the band's
+        edge where it was never measured."""
         d = round(lean_offset / LEAN_OFFSET_STEP) * LEAN_OFFSET_STEP
         b = self.plan_band
-        return RollBand(b.lo - min(d, 0.0), b.hi - max(d, 0.0))
+        lo = min(b.lo - min(d, 0.0), MIN_SIDE_FRACTION * b.lo)
+        hi = max(b.hi - max(d, 0.0), MIN_SIDE_FRACTION * b.hi)
+        return RollBand(lo, hi)
 
     def _turns_now(self, obs: TruckState, lean_offset: float = 0.0) -> TurnSet:
         """The turn set plans use: on the band less ``planner.roll_margin`` each side, as this

@@ -43,6 +43,22 @@ def test_lean_offset_estimate_converges_and_narrows_the_weakened_side() -> None:
     assert g._estimate_lean_offset(GuidanceState(phase="balance"), moving, 0.0).lean_offset == 0.0
 
 
+@pytest.mark.parametrize("offset_deg", [2.0, -2.0])
+def test_a_lean_offset_past_a_narrow_side_leaves_both_turns(offset_deg: float) -> None:
+    """A band whose weak side is narrower than the estimate's bound (a truck whose training
+    wheel leaves +1.5 deg): the estimate narrows that side to a tenth of its lean, never through
+    zero lean, so the planner can still turn both ways."""
+    band = RollBand(math.radians(-1.5 if offset_deg < 0 else -12.0), math.radians(1.5 if offset_deg > 0 else 3.5))
+    g = Guidance(P, CFG, band, ())
+    nominal = g._turns_now(_steady_turn(0.0, 1.5, 0.0, 0.0), 0.0)
+    turns = g._turns_now(_steady_turn(0.0, 1.5, 0.0, 0.0), math.radians(offset_deg))
+    weak, strong = (turns.a_right, turns.a_left) if offset_deg > 0 else (turns.a_left, turns.a_right)
+    weak_nom, strong_nom = (nominal.a_right, nominal.a_left) if offset_deg > 0 else (nominal.a_left, nominal.a_right)
+    assert 0.0 < weak < weak_nom and strong == strong_nom
+    pb = g._planning_band(math.radians(offset_deg))
+    assert pb.lo < 0.0 < pb.hi
+
+
 def test_braking_past_the_speed_band_is_needed_only_where_a_barrier_row_binds() -> None:
     h = 3
     plan = np.array([[-1.0, 0.1]] * h)  # braking 1 m/s^2 below the nominal u_v = 0
