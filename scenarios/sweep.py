@@ -335,7 +335,7 @@ def pool_results(
 ) -> Iterator[CaseResult]:
     """Run the cases here (one job) or in a local pool of ``jobs`` spawned processes that
     each start once (``scenarios.workers.warm_up`` at their first case) and run many."""
-    if jobs == 1 or len(cases) == 1:
+    if jobs == 1 or len(cases) <= 1:  # none left (a resumed sweep that is done): no pool
         for case in cases:
             yield run_case(case, settings, run_fn)
         return

@@ -165,6 +165,10 @@ def test_cli_resume_and_progress(tmp_path: Path, fake_runner, capsys) -> None:
     assert len(fake_runner.calls) == n + 1
     assert (out / "sweep.csv").read_bytes() == before
     assert "1 runs in" in capsys.readouterr().out
+    # a finished sweep resumed with a pool runs nothing and rewrites the same table
+    assert main([*argv, "--resume", "--quiet", "--jobs", "2"]) == 0
+    assert len(fake_runner.calls) == n + 1
+    assert (out / "sweep.csv").read_bytes() == before
 
 
 def test_folder_sweep_from_the_cli(tmp_path: Path, fake_runner, capsys) -> None:
