@@ -103,7 +103,8 @@ class SamplingPlant:
         self._period += 1
         n = round(dt / self._dt_phys)
         oa = self._obs
-        if n < 2 or n % 2 or abs(n * self._dt_phys - dt) > 1e-9 or self._period % self.stride or oa is None:
+        unpaired = self.state == "observed" and oa is None  # no observation before this window
+        if n < 2 or n % 2 or abs(n * self._dt_phys - dt) > 1e-9 or self._period % self.stride or unpaired:
             self._obs = plant.advance(dt)
             return self._obs
         # Two half periods. With the twin's 2 ms step and 20 ms period each half is one of
@@ -117,6 +118,7 @@ class SamplingPlant:
         flags = (f0, f1, f2)
         if all(f.two_wheel and not f.collided and not f.rolled_over for f in flags):
             if self.state == "observed":
+                assert oa is not None  # (unpaired windows are not sampled)
                 row = observed_sample_row(oa, oc, obs, sa, sc, sb, self._cmd)
             else:
                 row = sample_row(sa, sc, sb, self._cmd)
