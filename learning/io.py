@@ -48,7 +48,8 @@ on one BLAS thread), checked on load against the kernel (|L_S^-1 K[S, S] L_S^-T 
 ``chol`` only when the ``"exact"`` or ``"lowrank"`` variance asks for it
 (``ResidualGP.cholesky``), one without them (v1, v2, or ``subset_size=None``) at load as
 before. For the shipped twin GP (N = 2500, m = 250) that is 0.9 MB more file for ~2 s and
-0.3 GB less at load, with bit-identical predictions (a test checks it).
+0.3 GB less at load, with the predictions of the stored pivots (a test checks it; loaded
+on another machine the greedy pivoting may pick other pivots, which is why they are stored).
 
 ``content_hash`` is the sha256 over the arrays (sorted by name; dtype, shape, bytes) and is
 checked on load. Saves are atomic: a temporary file in the target directory, fsync,

@@ -53,10 +53,18 @@ def _as_v2(src: Path, dst: Path) -> Path:
     return lio._atomic_savez(dst, arrays, dict(meta, schema_version=2))
 
 
-def test_shipped_twin_gp_predicts_as_if_the_factors_were_computed_at_load() -> None:
-    """The v3 file's stored factors against what the v2 loader and predictor computed (the
-    Cholesky factors rebuilt, then the pivoted subset), both on one BLAS thread as in a run:
-    bit for bit, and the load never builds the (3, N, N) factors."""
+def test_shipped_twin_gp_predicts_with_the_factors_of_its_stored_pivots() -> None:
+    """The v3 file's stored factors are the subset variance of its stored pivots: predictions
+    with them equal those with the factors rebuilt from the kernel at those pivots (to
+    round-off), and the load never builds the (3, N, N) factors. Where this machine's greedy
+    pivoting picks the same pivots (one BLAS thread, as in a run), the factors computed at
+    load give the same predictions bit for bit. The pivots follow the last bits of K = L L^T
+    (the first is an argmax over a constant diagonal), so another machine's BLAS may pick
+    others: storing them is what makes the variance the same everywhere."""
+    from scipy.linalg import cholesky, solve_triangular
+
+    from learning.gp import SubsetFactors
+    from learning.predictor import subset_factors
     from scenarios.gp_adapter import default_gp_path, residual_for_plant
 
     path = default_gp_path("twin")
@@ -66,10 +74,23 @@ def test_shipped_twin_gp_predicts_as_if_the_factors_were_computed_at_load() -> N
     assert stored.chol is None and stored.subset is not None and stored.subset.size == 250
     gp = residual_for_plant("twin", None)
     assert gp.predictor.model.chol is None  # the controller's GP: no full factors built
-    with threadpool_limits(limits=1):
-        recomputed = ResidualPredictor(replace(stored, chol=None, subset=None), variance="subset")
     X = _queries(stored, 200)
-    _assert_same(_predict(recomputed, X), _predict(gp.predictor, X))
+    idx = stored.subset.idx
+    linv = np.stack([
+        solve_triangular(cholesky(stored.kernel_block(o, idx[o]), lower=True), np.eye(idx.shape[1]), lower=True)
+        for o in range(3)
+    ])  # fmt: skip
+    rebuilt = replace(stored, subset=SubsetFactors(idx=idx, linv=linv, residual=stored.subset.residual))
+    a, b = _predict(ResidualPredictor(rebuilt, variance="subset"), X), _predict(gp.predictor, X)
+    np.testing.assert_array_equal(a.mean, b.mean)
+    for key in ("variance", "variance_grad"):
+        np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-7, atol=1e-12, err_msg=key)
+    with threadpool_limits(limits=1):
+        here = subset_factors(replace(stored, chol=None, subset=None), idx.shape[1])
+    if np.array_equal(here.idx, idx):
+        with threadpool_limits(limits=1):
+            recomputed = ResidualPredictor(replace(stored, chol=None, subset=None), variance="subset")
+        _assert_same(_predict(recomputed, X), _predict(gp.predictor, X))
 
 
 def test_subset_factors_round_trip_and_match_computing_them(
