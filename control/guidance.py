@@ -40,7 +40,13 @@ from control.paths import PlannedPath
 from control.planner import Disc, LatticePlanner, PlanStart, PlanTarget, barrier_speed_coefficient
 from control.pursuit import line_point_ahead, pursuit_curvature
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
-from control.turns import TurnSet, four_wheel_turns, lateral_accel_at_roll, two_wheel_turns
+from control.turns import (
+    MIN_SIDE_FRACTION,
+    TurnSet,
+    four_wheel_turns,
+    lateral_accel_at_roll,
+    two_wheel_turns,
+)
 from control.types import Obstacle, Ramp, Reference, RollBand, TruckState
 
 Phase = Literal["four-wheel", "initiate", "balance"]
@@ -58,7 +64,6 @@ LEAN_OFFSET_TAU = 2.0  # [s] low-pass of the lean-offset estimate (a few turns' 
 LEAN_OFFSET_STEADY_RATE = math.radians(5.0)  # [rad/s] estimated only while the roll is this steady
 LEAN_OFFSET_MAX = math.radians(2.0)  # [rad] bound of the estimate
 LEAN_OFFSET_STEP = math.radians(0.1)  # [rad] plans see it in these steps (their cache keys)
-MIN_SIDE_FRACTION = 0.1  # the estimate leaves each side of the plan band at least this share of its lean
 FOUR_WHEEL_SETTLED_RATE = math.radians(20.0)  # [rad/s] ... once its roll rate has settled below this
 
 
@@ -400,10 +405,9 @@ class Guidance:
         """The plan band as the model sees this truck: at roll phi it turns like the model at
         phi - delta. Only narrowed (like the GP's correction, ``two_wheel_turns``): a wrong
         estimate may cost a plan time, never ask a turn the model says the truck cannot make.
-        And, as there, never past a tenth of a side's lean: the planner must always be able
-        to turn both ways (a band edge shifted through zero lean would leave a side no turn
-        at all, which no plan can use), and the estimate is bounded, a guess at the band's
-        edge where it was never measured."""
+        And, by the same rule (``control.turns.MIN_SIDE_FRACTION``), never below that share of
+        a side's lean: a band edge shifted through zero lean would leave a side no turn at
+        all, which no plan can use."""
         d = round(lean_offset / LEAN_OFFSET_STEP) * LEAN_OFFSET_STEP
         b = self.plan_band
         lo = min(b.lo - min(d, 0.0), MIN_SIDE_FRACTION * b.lo)

@@ -37,6 +37,11 @@ from control.config import SafetyConfig, SteeringConfig, TurnConfig
 from control.params import TruckParams
 from control.types import RollBand
 
+# A learnt or estimated correction never leaves a side of the turn set less than this share
+# of its nominal turn: the planner must always be able to turn both ways, and a correction
+# at the band's edge is where it was measured least.
+MIN_SIDE_FRACTION = 0.1
+
 
 @dataclass(frozen=True)
 class TurnSet:
@@ -142,8 +147,8 @@ def two_wheel_turns(
     a_hi_nom = -lateral_accel_at_roll(p, band.hi)
     a_left_learnt = lateral_accel_at_roll(p, band.lo, roll_residual[0]) + lateral_residual[0]
     a_right_learnt = -lateral_accel_at_roll(p, band.hi, roll_residual[1]) - lateral_residual[1]
-    a_left = min(max(a_left_learnt, 0.1 * a_lo_nom), a_lo_nom)
-    a_right = min(max(a_right_learnt, 0.1 * a_hi_nom), a_hi_nom)
+    a_left = min(max(a_left_learnt, MIN_SIDE_FRACTION * a_lo_nom), a_lo_nom)
+    a_right = min(max(a_right_learnt, MIN_SIDE_FRACTION * a_hi_nom), a_hi_nom)
     return TurnSet(
         a_left=a_left,
         a_right=a_right,

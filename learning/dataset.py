@@ -30,6 +30,10 @@ from learning.samples import RAW_COLUMNS, Samples
 
 TargetSource = Literal["true", "sensor"]
 TARGET_SOURCES: tuple[str, ...] = get_args(TargetSource)
+# The frame of on-policy samples' state columns (``scenarios.onpolicy``): the plant's true
+# state, or the observation the controller queries the GP with.
+StateSource = Literal["true", "observed"]
+STATE_SOURCES: tuple[str, ...] = get_args(StateSource)
 
 
 def check_target_source(source: str) -> TargetSource:

@@ -57,6 +57,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from learning.dataset import STATE_SOURCES, StateSource
 from scenarios.gp_adapter import PLANT_FEATURE_SETS
 from scenarios.results import atomic_write_bytes, atomic_write_text
 
@@ -89,7 +90,7 @@ class RecipeConfig:
     rounds_max: int = 4
     min_gain: float = 0.05
     duration_s: float | None = None  # None: each scenario's own
-    state: str = "true"  # the data's state columns: "true" or "observed" (module docstring)
+    state: StateSource = "true"  # the data's state columns (module docstring)
 
     @property
     def twin_overrides(self) -> tuple[str, ...]:
@@ -132,8 +133,8 @@ class RecipeConfig:
             raise ValueError("policy: give at least one scenario")
         if self.duration_s is not None and not self.duration_s > 1.0:
             raise ValueError(f"duration_s must be > 1 s, got {self.duration_s}")
-        if self.state not in ("true", "observed"):
-            raise ValueError(f"state must be true or observed, got {self.state!r}")
+        if self.state not in STATE_SOURCES:
+            raise ValueError(f"state must be one of {', '.join(STATE_SOURCES)}, got {self.state!r}")
 
 
 @dataclass
@@ -368,7 +369,7 @@ def _parser() -> argparse.ArgumentParser:
                     "--set none for the defaults)")  # fmt: skip
     ap.add_argument("--min-gain", type=float, default=d.min_gain)
     ap.add_argument("--duration-s", type=float, default=None)
-    ap.add_argument("--state", choices=("true", "observed"), default=d.state,
+    ap.add_argument("--state", choices=STATE_SOURCES, default=d.state,
                     help="the data's state columns: the twin's true state, or the observation "
                     "the controller queries with (every data set; the accelerations are true)")  # fmt: skip
     ap.add_argument("--ship", default=None, metavar="PATH", help="also write the chosen model here")

@@ -135,13 +135,12 @@ def report_path(model_path: Path) -> Path:
 # --------------------------------------------------------------------------- collect
 def _collect(argv: list[str]) -> int:
     """Excitation data on a plant -> residual data set (.npz)."""
-    from learning.dataset import TARGET_SOURCES, make_dataset
+    from learning.dataset import STATE_SOURCES, TARGET_SOURCES, make_dataset
     from learning.features import FEATURE_SETS
     from learning.io import save_dataset
     from learning.residuals import NOMINAL_VARIANTS
     from learning.sensors import PLANAR_SOURCES, SensorFilterConfig
     from scenarios.excitation import ExcitationConfig, collect_excitation, excitation_info
-    from scenarios.onpolicy import STATE_SOURCES
 
     ap = _Parser(prog=f"{PROG} collect", description="collect excitation data on a plant")
     ap.add_argument("--plant", choices=("twin", "analytic"), default="twin")

@@ -49,6 +49,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from learning.dataset import STATE_SOURCES, StateSource
 from scenarios.results import atomic_write_text
 
 
@@ -106,7 +107,7 @@ class OwnGp:
 
     runs: int = 4
     rounds: int = 3
-    state: str = "true"  # the recipe's --state: the data's state columns, "true" or "observed"
+    state: StateSource = "true"  # the recipe's --state: the frame of its data's state columns
 
     def recipe_argv(self, out: Path, key: str, level: float) -> list[str]:
         """``skistunt gp-recipe`` arguments for the twin with ``key`` = ``level``."""
@@ -122,11 +123,15 @@ class OwnGp:
         return tuple(replace(c, label=c.label.replace("own GP", f"own GP ({self.state} state)"))
                      for c in OWN_GP_CONTROLLERS)  # fmt: skip
 
+    @property
+    def root(self) -> str:
+        """The folder under DIR of the recipes: ``own-gp``, ``own-gp-observed`` for
+        observed-state data (a recipe folder holds one config)."""
+        return "own-gp" if self.state == "true" else f"own-gp-{self.state}"
+
     def folder(self, out: Path, mm: Mismatch, level: float) -> Path:
-        """Where the recipe for ``mm`` = ``level`` runs: ``DIR/own-gp/<mismatch>-<level>/``,
-        in ``own-gp-observed`` for observed-state data (a recipe folder holds one config)."""
-        root = "own-gp" if self.state == "true" else f"own-gp-{self.state}"
-        return out / root / f"{_slug(mm.name)}-{level:g}"
+        """Where the recipe for ``mm`` = ``level`` runs: ``DIR/<root>/<mismatch>-<level>/``."""
+        return out / self.root / f"{_slug(mm.name)}-{level:g}"
 
 
 def own_gp_seed_clash(seed: int, seeds: int, own: OwnGp) -> str | None:
@@ -265,10 +270,10 @@ def table_markdown(table: dict[str, Any]) -> str:
     )
     controllers = [Controller(**c) for c in table.get("controllers", [asdict(c) for c in CONTROLLERS])]
     if table.get("own_gp") is not None:
+        own = OwnGp(**table["own_gp"])
         lines.append(
             "\n\"own GP\": a GP the recipe made on that level's twin (`--own-gp`; the models are "
-            f"`{OwnGp(**table['own_gp']).folder(Path(), MISMATCHES[0], 0).parent}/<mismatch>-<level>/gp.npz`, "
-            f"data in the {table['own_gp'].get('state', 'true')} state); \"GP\": the plant's "
+            f"`{own.root}/<mismatch>-<level>/gp.npz`, data in the {own.state} state); \"GP\": the plant's "
             "shipped GP, made on the nominal twin."
         )
     for integral in (True, False):
@@ -306,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="--own-gp: policy runs per scenario and round")  # fmt: skip
     ap.add_argument("--own-gp-rounds", type=int, default=OwnGp.rounds, metavar="R",
                     help="--own-gp: at most this many on-policy fits")  # fmt: skip
-    ap.add_argument("--own-gp-state", choices=("true", "observed"), default=OwnGp.state,
+    ap.add_argument("--own-gp-state", choices=STATE_SOURCES, default=OwnGp.state,
                     help="--own-gp: the recipe's --state (observed: the data in the frame the "
                     "controller queries with, so a calibration error can be learnt)")  # fmt: skip
     ap.add_argument("--quiet", action="store_true")

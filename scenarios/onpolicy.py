@@ -37,17 +37,15 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any
 
 import numpy as np
 
+from learning.dataset import STATE_SOURCES, StateSource
 from learning.samples import RAW_COLUMNS, Samples
 from scenarios.excitation import physics_timestep, sample_row
 from scenarios.spec import ScenarioSpec
 from twin.interface import Command, Plant, TruckState
-
-StateSource = Literal["true", "observed"]
-STATE_SOURCES: tuple[str, ...] = get_args(StateSource)
 
 
 def observed_sample_row(
