@@ -6,9 +6,12 @@ acceleration level a_j [m/s^2] (a = v^2 kappa; the levels are fractions
 primitive lasts ``primitive_s``: the speed ramps linearly to a neighbouring level (at
 most one step of the speed grid, within the braking and acceleration limits), the lateral
 acceleration ramps toward its new level at the turn set's rate limit and then holds, and
-the curvature is kappa(t) = a(t) / v(t)^2, capped by the steering. So every path the search
-returns stays inside the turn set (``control.turns``) by construction: braking shrinks the
-turns, and the lean changes no faster than the roll loop can follow.
+the curvature is kappa(t) = a(t) / v(t)^2, capped by the steering. So every chain of
+primitives stays inside the turn set (``control.turns``) by construction: braking shrinks
+the turns, and the lean changes no faster than the roll loop can follow. The analytic shot
+that ends a plan (below) keeps the turn set's limits but not its rate: its arc is entered
+and left with a step of lateral acceleration, which keeps its time and clearance in closed
+form. The follower (``control.follower``) reads that step as an impulse of curvature.
 
 Primitives are integrated once per turn set in the body frame (``PrimitiveTable``) and
 placed by a rigid transform; a batch of nodes is expanded at once with numpy.
