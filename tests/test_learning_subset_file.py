@@ -85,11 +85,11 @@ def test_shipped_twin_gp_predicts_with_the_factors_of_its_stored_pivots() -> Non
     np.testing.assert_array_equal(a.mean, b.mean)
     for key in ("variance", "variance_grad"):
         np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=1e-7, atol=1e-12, err_msg=key)
-    with threadpool_limits(limits=1):
-        here = subset_factors(replace(stored, chol=None, subset=None), idx.shape[1])
+    # what a load without stored factors computes (``ResidualPredictor`` calls
+    # ``subset_factors``, on one BLAS thread), computed once and handed to the predictor
+    here = subset_factors(replace(stored, chol=None, subset=None), idx.shape[1])
     if np.array_equal(here.idx, idx):
-        with threadpool_limits(limits=1):
-            recomputed = ResidualPredictor(replace(stored, chol=None, subset=None), variance="subset")
+        recomputed = ResidualPredictor(replace(stored, chol=None, subset=here), variance="subset")
         _assert_same(_predict(recomputed, X), _predict(gp.predictor, X))
 
 
