@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         line = (
             f"{mode:8s} N = {model.n_train}: mean {r['mean_us']:.0f} us, mean+var "
             f"{r['mean_var_us']:.0f} us, mean+var+grad {r['mean_var_grad_us']:.0f} us, "
-            f"batch of {int(r['horizon'])} {r['batch_mean_var_per_point_us']:.0f} us/point; "
+            f"batch of {int(r['horizon'])} {r['batch_mean_var_per_point_us']:.0f} us/point ({r['batch_mean_var_us']:.0f} us); "
             f"rank/subset {[int(v) for v in pred.lowrank_rank]}"
         )
         if mode != "exact":

@@ -51,10 +51,11 @@ from learning.predictor import (
 from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
-# M per output. The variance's triangular products grow as M^2 and a horizon batch of 15
-# stays under 0.2 ms at M = 200 (not at 250); on held-out twin data M = 150, 200 and 250
-# score the same (roll_dd cut and 2-sigma coverage, docs/learning.md)
-DEFAULT_INDUCING = 200
+# M per output. The variance's triangular products grow as M^2: on a 2-core Haswell VM a
+# horizon batch of 15 takes ~0.25 ms at M = 200 and ~0.175 ms at M = 150 (the bound is
+# 0.2 ms); on held-out twin data M = 150, 200 and 250 score the same (roll_dd cut and 2-sigma
+# coverage, docs/learning.md)
+DEFAULT_INDUCING = 150
 
 
 def _kernel_unscaled(A: np.ndarray, B: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -178,7 +179,8 @@ class SparsePredictor:
 
     # -- core -----------------------------------------------------------------------------
     def _kernel(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Standardised queries Zq (n, d) and unscaled kernels E (3, M, n) at the inducing inputs."""
+        """Standardised queries Zq (n, d) and unscaled kernels E (3, M, n) at the inducing
+        inputs (C order)."""
         Zq = (X - self._x_mean) * self._inv_x_scale
         return Zq, unscaled_kernels(self._A, Zq, self.n_inducing)
 
@@ -220,12 +222,14 @@ class SparsePredictor:
             return Prediction(mean1, var1) if single else Prediction(mean1[None], var1[None])
         Zq, E = self._kernel(X)
         mean = self._mean(E)
-        n_q = E.shape[2]
-        quad = np.empty((3, n_q))
-        for o in range(3):  # one BLAS product per output (numpy's stacked matmul loops slowly)
-            q = blas.dtrmm(1.0, self._T_s2[o], E[o])
-            quad[o] = np.einsum("mq,mq->q", q, q)
-        var = np.maximum(self._s2[:, None] - quad, 0.0).T * self._var_scale
+        # |T_o k|^2 for every query: one BLAS triangular product per output (numpy's stacked
+        # matmul loops slowly), written in place into a copy of E: Q[o] (M, n) in C order is
+        # Q[o]^T (n, M) in Fortran order, so Q[o]^T <- Q[o]^T T_o^T needs no transposed copy
+        Q = E.copy()
+        for o in range(3):
+            blas.dtrmm(1.0, self._T_s2[o], Q[o].T, side=1, trans_a=1, overwrite_b=1)
+        quad = np.einsum("omq,omq->qo", Q, Q)
+        var = np.maximum(self._s2 - quad, 0.0) * self._var_scale
         if include_noise:
             var = var + self.noise_variance
         g = self._mean_grad(E, Zq) if mean_grad or mean_roll_grad else None
