@@ -186,7 +186,7 @@ class BarrierConfig:
 class BalanceConfig:
     """BEM (eq 19-20) and roll law (eq 21), with two integral terms the paper does not have."""
 
-    integral: bool = param(True, "", "the integral and adaptive terms the paper does not have (roll_ki, bem_yaw_ki, guidance's lean-offset estimate); false: the paper's controller, the GP its only correction")
+    integral: bool = param(True, "", "the integral and adaptive terms the paper does not have (roll_ki, bem_yaw_ki, guidance's lean-offset estimate); false: the paper's controller, the GP its only correction. A scenario that does not set it gets true without the GP and false with it (scenarios.spec.controller_config): the terms stand in for a learnt model of the error")
     kp: float = param(35.0, "1/s^2", "roll law P gain (paper)", ge=0.0)
     kd: float = param(12.0, "1/s", "roll law D gain: 12 ~ 2 sqrt(kp) is critically damped; the paper's 20 is overdamped (the roll trails the BEM by ~0.5 s)", ge=0.0)
     gain_schedule_speed: float = param(0.0, "m/s", "> 0 scales kp, kd by (v / this)^2 below it", ge=0.0)

@@ -84,8 +84,10 @@ class Controller:
     own_gp: bool = False
 
     def argv(self) -> list[str]:
-        out = [] if self.gp else ["--no-gp"]
-        return out + ([] if self.integral else ["--set", "controller.integral=false"])
+        """The sweep's arguments; the integral setting always explicit (unset, it follows
+        the GP: ``scenarios.spec.controller_config``)."""
+        gp = [] if self.gp else ["--no-gp"]
+        return [*gp, "--set", f"controller.integral={'true' if self.integral else 'false'}"]
 
 
 CONTROLLERS: tuple[Controller, ...] = (

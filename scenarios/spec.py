@@ -683,7 +683,14 @@ def controller_preset(controller: dict[str, Any], ctx: _Ctx) -> str:
 def controller_config(spec: ScenarioSpec, *, use_cbf: bool, use_gp: bool) -> ControllerConfig:
     """The ControllerConfig for ``spec`` (radians inside): ``[controller]`` keys by name into
     their sections, ``[safety]`` and ``[initiation]`` into theirs; ``use_cbf = False``
-    (``--no-cbf``) turns off every barrier, obstacle and roll; ``use_gp`` the residual."""
+    (``--no-cbf``) turns off every barrier, obstacle and roll; ``use_gp`` the residual.
+
+    The integral terms (``controller.integral``), where the spec does not set them and the
+    preset has them, are on only without the GP: they estimate the steady model error that
+    the GP's mean models, so with both in the loop the error is corrected twice, and the roll
+    filter takes the roll integral's estimate as known model (``control.balance``) and lets
+    the roll past the band. Measured on fresh random scenes and the built-in ones,
+    docs/design.md section 5."""
     ctx = _Ctx(_where(spec))
     per_section = _controller_kwargs(spec.controller, ctx)
     base = ControllerConfig.preset(controller_preset(spec.controller, ctx))
@@ -694,6 +701,8 @@ def controller_config(spec: ScenarioSpec, *, use_cbf: bool, use_gp: bool) -> Con
             kw = {**kw, "use_cbf": use_cbf}
         if section == "learning":
             kw = {**kw, "use_gp": use_gp}
+        if section == "balance" and "integral" not in kw and base.balance.integral:
+            kw = {**kw, "integral": not use_gp}
         sections[section] = dataclasses.replace(getattr(base, section), **kw)
     safety_values = {ff.key: getattr(spec.safety, ff.key) for ff in SAFETY_FIELDS}
     init_values = {ff.key: getattr(spec.initiation, ff.key) for ff in INITIATION_FIELDS}

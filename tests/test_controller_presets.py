@@ -1,5 +1,6 @@
-"""``controller.integral=false`` removes every correction the paper does not have, and
-``controller.preset=paper`` gives the paper's settings, which a scenario's own keys override."""
+"""``controller.integral=false`` removes every correction the paper does not have (unset,
+they are on only without the GP), and ``controller.preset=paper`` gives the paper's settings,
+which a scenario's own keys override."""
 
 from __future__ import annotations
 
@@ -57,6 +58,21 @@ def test_paper_preset_sets_the_papers_values_and_file_keys_override_it() -> None
     cfg = controller_config(spec, use_cbf=True, use_gp=True)
     assert cfg.balance.kd == 15.0  # the file's key wins
     assert cfg.barriers.cbf_gains == "paper" and not cfg.balance.integral  # the preset's rest
+
+
+@pytest.mark.parametrize("preset", ["project", "paper"])
+def test_integral_terms_default_to_on_only_without_the_gp(preset: str) -> None:
+    """Unset, the integral terms stand in for the GP: on without it, off with it (the
+    paper's preset has none either way); set in the scenario or by --set, they are what is
+    set, GP or not."""
+    spec = load_scenario("twin-obstacle", [f"controller.preset={preset}"])
+    with_gp = controller_config(spec, use_cbf=True, use_gp=True).balance.integral
+    without = controller_config(spec, use_cbf=True, use_gp=False).balance.integral
+    assert (with_gp, without) == ((False, True) if preset == "project" else (False, False))
+    for value in (True, False):
+        forced = load_scenario("twin-obstacle", [f"controller.preset={preset}", f"controller.integral={str(value).lower()}"])
+        for use_gp in (True, False):
+            assert controller_config(forced, use_cbf=True, use_gp=use_gp).balance.integral is value
 
 
 def test_unknown_preset_is_a_one_line_error() -> None:
