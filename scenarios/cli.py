@@ -288,6 +288,7 @@ SUMMARY_ROWS: tuple[tuple[str, str, str], ...] = (
     ("min_h", "min obstacle h [m^2]", ".3f"),
     ("max_abs_roll_deg", "max |roll|, two wheels [deg]", ".2f"),
     ("max_roll_rate_deg_s", "max |roll rate| [deg/s]", ".1f"),
+    ("max_roll_rate_balance_deg_s", "max |roll rate|, balance [deg/s]", ".1f"),
     ("max_abs_curvature", "max |curvature| [1/m]", ".3f"),
     ("tracking_rms_m", "tracking rms [m]", ".3f"),
     ("two_wheel_s", "on two wheels [s]", ".2f"),

@@ -223,7 +223,10 @@ def summarize(
         the observed roll (the controller's frame, in which the BEM target is computed; the
         true roll for a trajectory without that column) against the BEM target over those
         rows from ROLL_TRACKING_SETTLE_S after the first of them (:func:`roll_tracking_rms_deg`).
-    max_roll_rate_deg_s: max |roll_rate| over the whole run; max_abs_steer_deg.
+    max_roll_rate_deg_s: max |roll_rate| over the whole run (a ramp's or a sharp turn's launch
+        included); max_roll_rate_balance_deg_s: over the balance phase's rows, where the roll
+        law and the roll-rate barrier hold the roll (a touch-down in it included);
+        max_abs_steer_deg.
     two_wheel_s, training_wheel_s, sim_s [s]; first_two_wheel_s: first two-wheel row time.
     cycle_ms_median, cycle_ms_p95 [ms]; wall_s [s]; n_cycles.
     slack_cycles (rows with slack_sum > 1e-6), max_slack.
@@ -376,6 +379,11 @@ def summarize(
         "roll_tracking_rms_deg": roll_tracking,
         "max_roll_rate_deg_s": (
             _fmax(np.degrees(np.abs(roll_rate.astype(float)))) if roll_rate is not None else None
+        ),
+        "max_roll_rate_balance_deg_s": (
+            _fmax(np.degrees(np.abs(roll_rate.astype(float)[balanced])))
+            if roll_rate is not None and balanced is not None and balanced.any()
+            else None
         ),
         "max_abs_steer_deg": (
             _fmax(np.degrees(np.abs(steer.astype(float)))) if steer is not None else None

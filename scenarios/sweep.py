@@ -109,6 +109,7 @@ CSV_COLUMNS: tuple[str, ...] = (
     "min_clearance_m",
     "min_h_roll",
     "max_roll_rate_deg_s",
+    "max_roll_rate_balance_deg_s",
     "roll_tracking_rms_deg",
     "two_wheel_s",
     "training_wheel_s",
@@ -686,7 +687,7 @@ def _groups_table(cases: Sequence[Case], rows: list[dict[str, Any]], *, folder: 
         "runs", "success", "collisions", "rollovers", "errors", "arrival ratio median",
         "arrival ratio p90", "training wheel [s] mean", "min clearance [m] worst",
         "min clearance [m] mean", "\\|roll\\|max [deg] worst", "roll tracking rms [deg] mean",
-        "runs past the roll-rate bound", "runs with slack", "slack cycles mean",
+        "runs past the roll-rate bound in balance", "runs with slack", "slack cycles mean",
     ]  # fmt: skip
     body = []
     for (scene, h, v, *gv), rs in groups.items():
@@ -708,10 +709,11 @@ def _stats(rs: list[dict[str, Any]]) -> list[str]:
     tws = [r.get("training_wheel_s") or 0.0 for r in rs]
     slack = [r.get("slack_cycles") or 0 for r in rs]
     track = [r["roll_tracking_rms_deg"] for r in rs if r.get("roll_tracking_rms_deg") is not None]
+    # the barrier's domain: a ramp's or a sharp turn's launch is the initiation's, not a pass
     past_rate = sum(
-        r.get("max_roll_rate_deg_s") is not None
+        r.get("max_roll_rate_balance_deg_s") is not None
         and r.get("roll_rate_max_deg_s") is not None
-        and r["max_roll_rate_deg_s"] > r["roll_rate_max_deg_s"]
+        and r["max_roll_rate_balance_deg_s"] > r["roll_rate_max_deg_s"]
         for r in rs
     )
     med, p90 = arrival_stats(rs)

@@ -231,3 +231,21 @@ def test_roll_tracking_is_measured_in_the_frame_of_the_target() -> None:
     assert run_summary(spec, tr)["roll_tracking_rms_deg"] == pytest.approx(0.5)
     del tr["roll_observed"]  # an older trajectory: the true roll
     assert run_summary(spec, tr)["roll_tracking_rms_deg"] == pytest.approx(2.0)
+
+
+def test_balance_roll_rate_leaves_out_the_launch_before_the_handover() -> None:
+    """A launch (the roll rising at 110 deg/s before the balance law takes over) counts in
+    the whole run's max roll rate, not in the balance phase's; a touch-down in balance does."""
+    spec = load_scenario("paper-a")
+    n = 101
+    rate = np.zeros(n)
+    rate[5] = math.radians(110.0)  # the launch, before the handover
+    rate[60] = math.radians(20.0)
+    balance = np.arange(n) >= 10
+    s = run_summary(spec, straight(spec, 9.8, 9.8, roll_rate=rate, phase_balance=balance))
+    assert s["max_roll_rate_deg_s"] == pytest.approx(110.0)
+    assert s["max_roll_rate_balance_deg_s"] == pytest.approx(20.0)
+    rate[80] = math.radians(150.0)  # a touch-down while balancing
+    s = run_summary(spec, straight(spec, 9.8, 9.8, roll_rate=rate, phase_balance=balance))
+    assert s["max_roll_rate_balance_deg_s"] == pytest.approx(150.0)
+    assert run_summary(spec, straight(spec, 9.8, 9.8))["max_roll_rate_balance_deg_s"] is None
