@@ -149,7 +149,7 @@ def _add_run_options(p: argparse.ArgumentParser, *, sweep: bool) -> None:
         "--no-cbf", action="store_true", help="turn off every barrier (obstacle and roll)"
     )
     gp = p.add_mutually_exclusive_group()
-    gp.add_argument("--no-gp", action="store_true", help="nominal model only, no GP residual")
+    gp.add_argument("--no-gp", action="store_true", help="nominal model only, no GP residual (the integral terms then stand in for it unless controller.integral is set)")
     gp.add_argument("--gp", type=Path, default=None, metavar="FILE", help="GP model file to use")
     p.add_argument(
         "--gp-posterior", choices=GP_POSTERIORS, default=None,

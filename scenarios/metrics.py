@@ -224,9 +224,8 @@ def summarize(
         true roll for a trajectory without that column) against the BEM target over those
         rows from ROLL_TRACKING_SETTLE_S after the first of them (:func:`roll_tracking_rms_deg`).
     max_roll_rate_deg_s: max |roll_rate| over the whole run (a ramp's or a sharp turn's launch
-        included); max_roll_rate_balance_deg_s: over the balance phase's rows, where the roll
-        law and the roll-rate barrier hold the roll (a touch-down in it included);
-        max_abs_steer_deg.
+        included); max_roll_rate_balance_deg_s: over the balance phase from its first row
+        inside the roll-rate bound (:func:`_balance_roll_rate_max`); max_abs_steer_deg.
     two_wheel_s, training_wheel_s, sim_s [s]; first_two_wheel_s: first two-wheel row time.
     cycle_ms_median, cycle_ms_p95 [ms]; wall_s [s]; n_cycles.
     slack_cycles (rows with slack_sum > 1e-6), max_slack.
@@ -380,10 +379,8 @@ def summarize(
         "max_roll_rate_deg_s": (
             _fmax(np.degrees(np.abs(roll_rate.astype(float)))) if roll_rate is not None else None
         ),
-        "max_roll_rate_balance_deg_s": (
-            _fmax(np.degrees(np.abs(roll_rate.astype(float)[balanced])))
-            if roll_rate is not None and balanced is not None and balanced.any()
-            else None
+        "max_roll_rate_balance_deg_s": _balance_roll_rate_max(
+            roll_rate, balanced, spec.safety.roll_rate_max_deg_s
         ),
         "max_abs_steer_deg": (
             _fmax(np.degrees(np.abs(steer.astype(float)))) if steer is not None else None
@@ -414,6 +411,23 @@ def summarize(
 
 
 # the handover's transient (roll rising from the lift or ramp) is over by then
+def _balance_roll_rate_max(
+    roll_rate: np.ndarray | None, balanced: np.ndarray | None, bound_deg_s: float
+) -> float | None:
+    """max |roll rate| [deg/s] over the balance phase's rows from the first of them inside
+    ``bound_deg_s``: the roll-rate barrier keeps the roll rate in a set it has entered, and a
+    launch (ramp, sharp turn) hands over at up to ~110 deg/s on the twin, which is the
+    initiation's and the barrier then brings down. A later pass, a touch-down included,
+    counts. None without balanced rows or without one inside the bound."""
+    if roll_rate is None or balanced is None or not balanced.any():
+        return None
+    rate = np.degrees(np.abs(roll_rate.astype(float)))
+    inside = np.flatnonzero(balanced & (rate <= bound_deg_s))
+    if inside.size == 0:
+        return None
+    return _fmax(rate[inside[0]:][balanced[inside[0]:]])
+
+
 ROLL_TRACKING_SETTLE_S = 3.0
 
 

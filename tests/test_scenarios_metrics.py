@@ -234,13 +234,13 @@ def test_roll_tracking_is_measured_in_the_frame_of_the_target() -> None:
 
 
 def test_balance_roll_rate_leaves_out_the_launch_before_the_handover() -> None:
-    """A launch (the roll rising at 110 deg/s before the balance law takes over) counts in
-    the whole run's max roll rate, not in the balance phase's; a touch-down in balance does."""
-    spec = load_scenario("paper-a")
+    """A launch (110 deg/s before the handover, still 80 on the first balanced row) counts in
+    the whole run's max roll rate, not in the balance phase's, which starts at its first row
+    inside the bound; a touch-down later in balance counts."""
+    spec = load_scenario("paper-a")  # roll_rate_max 50 deg/s
     n = 101
     rate = np.zeros(n)
-    rate[5] = math.radians(110.0)  # the launch, before the handover
-    rate[60] = math.radians(20.0)
+    rate[5], rate[10], rate[60] = (math.radians(v) for v in (110.0, 80.0, 20.0))
     balance = np.arange(n) >= 10
     s = run_summary(spec, straight(spec, 9.8, 9.8, roll_rate=rate, phase_balance=balance))
     assert s["max_roll_rate_deg_s"] == pytest.approx(110.0)
