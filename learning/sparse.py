@@ -52,8 +52,8 @@ from learning.residuals import TARGET_NAMES
 
 JITTER = 1e-8  # relative to s2, on K_uu
 # M per output. The variance's triangular products grow as M^2: on a 2-core Haswell VM a
-# horizon batch of 15 takes ~0.25 ms at M = 200 and ~0.175 ms at M = 150 (the bound is
-# 0.2 ms); on held-out twin data M = 150, 200 and 250 score the same (roll_dd cut and 2-sigma
+# horizon batch of 15 takes 0.24-0.25 ms at M = 200 and 0.17-0.20 ms at M = 150 (the bound
+# is 0.2 ms); on held-out twin data M = 150, 200 and 250 score the same (roll_dd cut and 2-sigma
 # coverage, docs/learning.md)
 DEFAULT_INDUCING = 150
 

@@ -410,7 +410,6 @@ def summarize(
     }
 
 
-# the handover's transient (roll rising from the lift or ramp) is over by then
 def _balance_roll_rate_max(
     roll_rate: np.ndarray | None, balanced: np.ndarray | None, bound_deg_s: float
 ) -> float | None:
@@ -428,6 +427,7 @@ def _balance_roll_rate_max(
     return _fmax(rate[inside[0]:][balanced[inside[0]:]])
 
 
+# the handover's transient (roll rising from the lift or ramp) is over by then
 ROLL_TRACKING_SETTLE_S = 3.0
 
 
