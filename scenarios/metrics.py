@@ -322,6 +322,7 @@ def summarize(
         if sel.any():
             max_curv = _fmax(np.abs(yaw_rate[sel] / speed[sel]))
     roll_rate = _col(trajectory, "roll_rate")
+    rate_deg = np.degrees(np.abs(roll_rate.astype(float))) if roll_rate is not None else None
     steer = _col(trajectory, "steer")
 
     slack = _col(trajectory, "slack_sum")
@@ -376,11 +377,9 @@ def summarize(
         ),
         "max_abs_curvature": max_curv,
         "roll_tracking_rms_deg": roll_tracking,
-        "max_roll_rate_deg_s": (
-            _fmax(np.degrees(np.abs(roll_rate.astype(float)))) if roll_rate is not None else None
-        ),
+        "max_roll_rate_deg_s": _fmax(rate_deg) if rate_deg is not None else None,
         "max_roll_rate_balance_deg_s": _balance_roll_rate_max(
-            roll_rate, balanced, spec.safety.roll_rate_max_deg_s
+            rate_deg, balanced, spec.safety.roll_rate_max_deg_s
         ),
         "max_abs_steer_deg": (
             _fmax(np.degrees(np.abs(steer.astype(float)))) if steer is not None else None
@@ -411,20 +410,19 @@ def summarize(
 
 
 def _balance_roll_rate_max(
-    roll_rate: np.ndarray | None, balanced: np.ndarray | None, bound_deg_s: float
+    rate_deg: np.ndarray | None, balanced: np.ndarray | None, bound_deg_s: float
 ) -> float | None:
-    """max |roll rate| [deg/s] over the balance phase's rows from the first of them inside
-    ``bound_deg_s``: the roll-rate barrier keeps the roll rate in a set it has entered, and a
+    """max of |roll rate| ``rate_deg`` [deg/s] over the balance phase's rows from the first
+    of them inside ``bound_deg_s``: the roll-rate barrier keeps the roll rate in a set it has entered, and a
     launch (ramp, sharp turn) hands over at up to ~110 deg/s on the twin, which is the
     initiation's and the barrier then brings down. A later pass, a touch-down included,
     counts. None without balanced rows or without one inside the bound."""
-    if roll_rate is None or balanced is None or not balanced.any():
+    if rate_deg is None or balanced is None or not balanced.any():
         return None
-    rate = np.degrees(np.abs(roll_rate.astype(float)))
-    inside = np.flatnonzero(balanced & (rate <= bound_deg_s))
+    inside = np.flatnonzero(balanced & (rate_deg <= bound_deg_s))
     if inside.size == 0:
         return None
-    return _fmax(rate[inside[0]:][balanced[inside[0]:]])
+    return _fmax(rate_deg[inside[0]:][balanced[inside[0]:]])
 
 
 # the handover's transient (roll rising from the lift or ramp) is over by then
