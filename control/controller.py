@@ -58,6 +58,9 @@ class Diagnostics:
     filter_infeasible: bool
     roll_target: float  # BEM roll_e [rad]
     roll_target_rate: float
+    # the roll law's own model beside the nominal one: roll_dd = f + mu_law + (g + dg) u
+    roll_mu_law: float  # mu_law [rad/s^2]: GP term (with its steer-rate offset) + roll integral
+    roll_gain_change: float  # dg [rad/s^2 per rad/s]: the GP steer-rate term's input gain
     bem_iterations: int
     h_obs: tuple[float, ...]  # obstacle barrier at the current state [m^2]
     h_roll: float
@@ -184,6 +187,8 @@ class SkiStuntController:
             filter_infeasible=f_infeasible,
             roll_target=float(b.roll_target),
             roll_target_rate=b.roll_target_rate,
+            roll_mu_law=float(b.roll_mu),
+            roll_gain_change=float(b.roll_gain_change),
             bem_iterations=b.bem_iterations,
             h_obs=tuple(obstacle_barrier(pos, c, rho) for c, rho in self._obs_discs),
             h_roll=roll_barrier(obs.roll, self.band.hi, p.phi_g),

@@ -18,14 +18,17 @@ roll - BEM target [deg] on the rows of ``summary.json``'s ``roll_tracking_rms_de
   the target's acceleration) makes e = roll - roll_e obey
 
       e_dd + kd e_dot + kp e = d_model + d_steer + d_target,
-      d_model  = roll_dd - f_roll - g_roll r - mu_GP       (what a better model would remove),
-      d_steer  = g_roll (r - u_law)                        (the yaw rate the truck made against
+      d_model  = roll_dd - f_roll - g_roll r - mu - dg u_a (what a better model would remove),
+      d_steer  = g_roll (r - u_law) + dg (u_a - u_law)     (the yaw rate the truck made against
                                                             the law's: filter, servo, tyres),
       d_target = -kd (roll_e_dot - q) - roll_e_dd          (the target's own motion; q the
                                                             rate the law fed forward, the
                                                             column roll_target_rate, 0 by
                                                             default),
 
+  with mu, dg the law's own roll term and input-gain change (columns roll_mu_law,
+  roll_gain_change: the GP's term with its steer-rate part, and the roll integral; older
+  records without them take mu = gp_mean_roll, dg = 0) and u_a the applied yaw rate,
   in the law's frame: the observed roll and its rate (the metric's roll, and the law's),
   roll_dd their change, r the yaw rate the truck made and f_roll, g_roll the controller's
   nominal model at the observed roll (a calibration error or a sensor delay lands in
@@ -87,6 +90,9 @@ def run_split(trajectory: dict[str, np.ndarray]) -> dict[str, float] | None:
 
 
 CAUSE_COLUMNS = ("roll_observed", "roll_rate_observed", "speed", "yaw_rate", "gp_mean_roll", "u_yaw_roll_law")
+# the law's own roll model (``Diagnostics.roll_mu_law``, ``roll_gain_change``): with them the
+# model part is the law's error, without them (older records) the GP mean's at the state
+LAW_MODEL_COLUMNS = frozenset({"roll_mu_law", "roll_gain_change", "u_yaw_applied"})
 
 
 def error_response(forcing: np.ndarray, dt: float, kp: float, kd: float,
@@ -127,11 +133,19 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     target_dot = np.gradient(target, dt)
     # the target rate the law fed to its e_dot (balance.bem_rate_time_constant; 0 without it)
     law_rate = trajectory.get("roll_target_rate", np.zeros(t.size)).astype(float)
-    forcing = {
-        "model": roll_dd - drift - gain * yaw_rate - trajectory["gp_mean_roll"].astype(float),
-        "steer": gain * (yaw_rate - trajectory["u_yaw_roll_law"].astype(float)),
-        "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt),
-    }
+    u_law = trajectory["u_yaw_roll_law"].astype(float)
+    if LAW_MODEL_COLUMNS <= trajectory.keys():
+        # the law's own model, roll_dd = f + mu_law + (g + dg) u at the applied u: exact split
+        # of roll_dd - f - mu_law - (g + dg) u_law into the model's part and the steer's
+        mu = trajectory["roll_mu_law"].astype(float)
+        dg = trajectory["roll_gain_change"].astype(float)
+        u_applied = trajectory["u_yaw_applied"].astype(float)
+        model = roll_dd - drift - gain * yaw_rate - mu - dg * u_applied
+        steer = gain * (yaw_rate - u_law) + dg * (u_applied - u_law)
+    else:  # older records: the GP's mean at the state, the nominal input gain
+        model = roll_dd - drift - gain * yaw_rate - trajectory["gp_mean_roll"].astype(float)
+        steer = gain * (yaw_rate - u_law)
+    forcing = {"model": model, "steer": steer, "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt)}
     # every response starts at the first balanced row, so that the model's error before the
     # tracked rows begin is counted as the model's, not as the start's
     i0 = int(np.argmax(up))

@@ -173,6 +173,8 @@ def _row(
         "cmd_steer": cmd.steer,
         "roll_target": diag.roll_target,
         "roll_target_rate": diag.roll_target_rate,
+        "roll_mu_law": diag.roll_mu_law,
+        "roll_gain_change": diag.roll_gain_change,
         "u_yaw_nominal": diag.u_nom[1],
         "u_yaw_plan": diag.u_plan[1],
         "u_yaw_roll_law": diag.u_yaw_roll_law,

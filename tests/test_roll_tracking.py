@@ -68,10 +68,13 @@ def test_bad_folders_are_one_line(tmp_path, capsys) -> None:
     assert len(err) == 2 and all("roll_tracking: error" in line for line in err)
 
 
-def closed_loop_run(disturbance, gp_mean, target_deg, kp: float = 35.0, kd: float = 12.0, n: int = 1500):
+def closed_loop_run(disturbance, gp_mean, target_deg, kp: float = 35.0, kd: float = 12.0, n: int = 1500,
+                    gain_change: float = 0.0):  # fmt: skip
     """A run of the roll law (eq 21, no target feed-forward) on the nominal twin model plus a
     disturbance [rad/s^2] (n,), the GP's mean beside it, the target [deg] (n,), stepped with
-    the law's command held over each period (semi-implicit Euler at DT)."""
+    the law's command held over each period (semi-implicit Euler at DT); ``gain_change`` dg
+    [rad/s^2 per rad/s] is an input gain the plant has beyond the nominal g_roll, and the
+    law knows it (as the GP's steer-rate term makes it)."""
     from scenarios.runner import nominal_params
 
     p = nominal_params("twin")
@@ -82,8 +85,8 @@ def closed_loop_run(disturbance, gp_mean, target_deg, kp: float = 35.0, kd: floa
     for i in range(n - 1):
         f = p.mass * p.gravity * p.l_g * np.sin(roll[i]) / p.roll_inertia
         g = p.mass * speed * p.l_g * np.cos(roll[i]) / p.roll_inertia
-        u_law[i] = (-f - gp_mean[i] - kp * (roll[i] - target[i]) - kd * rate[i]) / g
-        roll_dd = f + g * u_law[i] + disturbance[i]
+        u_law[i] = (-f - gp_mean[i] - kp * (roll[i] - target[i]) - kd * rate[i]) / (g + gain_change)
+        roll_dd = f + (g + gain_change) * u_law[i] + disturbance[i]
         rate[i + 1] = rate[i] + DT * roll_dd
         roll[i + 1] = roll[i] + DT * rate[i + 1]
     return {
@@ -115,3 +118,22 @@ def test_cause_split_puts_a_model_error_and_a_moving_target_where_they_belong() 
     got = cause_split(moving, p, 35.0, 12.0)
     assert got is not None and got["rms"] > 0.3
     assert got["target_rms"] == pytest.approx(got["rms"], rel=0.05) and got["model_rms"] < 0.05 * got["rms"]
+
+
+def test_cause_split_takes_the_laws_own_input_gain_where_it_is_recorded() -> None:
+    """A law that knows the plant's extra input gain dg (and its disturbance) tracks exactly;
+    with the law's model recorded the split finds no model error, and without it (an older
+    record: the nominal gain) the unmodelled dg u shows as one."""
+    from scenarios.roll_tracking import cause_split
+
+    n = 1500
+    t = np.arange(n) * DT
+    bias = 0.6 * np.sin(0.7 * t) + 0.3
+    run, p = closed_loop_run(bias, bias, 3.0 * np.sin(1.5 * t), gain_change=2.0)
+    old = cause_split(run, p, 35.0, 12.0)
+    run |= {"roll_mu_law": bias, "roll_gain_change": np.full(n, 2.0), "u_yaw_applied": run["u_yaw_roll_law"]}
+    got = cause_split(run, p, 35.0, 12.0)
+    assert got is not None and old is not None
+    assert got["model_rms"] < 0.02 * got["rms"] and got["steer_rms"] < 1e-9
+    assert got["target_rms"] == pytest.approx(got["rms"], rel=0.05)
+    assert old["model_rms"] > 0.2 * old["rms"]
