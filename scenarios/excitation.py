@@ -363,7 +363,7 @@ def _episode_log(
         duration_s=round(duration, 6),
         end=end,
         training_wheel_samples=int(sum(flags)),
-        randomization={} if drawn is None else {k: float(v) for k, v in asdict(drawn).items()},
+        randomization={} if drawn is None else drawn.as_record(),
     )
 
 

@@ -41,10 +41,19 @@ roll - BEM target [deg] on the rows of ``summary.json``'s ``roll_tracking_rms_de
 Per case (the run folder's name less its ``-sN`` seed): runs, and the means over them of the
 rms of e, of its slow and fast parts, the share of moving-target rows, and the rms of e in
 them and in the others.
+
+And per truck (``truck_split``): d_model's mean over a run's steady tracked rows (|roll
+rate| < ``STEADY_ROLL_RATE_DEG_S``) is that truck's steady model error [rad/s^2]. Per case:
+its mean over the runs, its spread between the runs (sd), the mean spread within a run, and,
+where summary.json records the twin's draw (``plant_randomization``), its correlation with
+the truck's CoM-height offset ``com_dz``. A model of the state alone (a fleet's GP) cannot
+remove the part that differs from truck to truck at the same states; a steady error
+within-run spread far above the no-GP run's is a correction that oscillates.
 """
 
 from __future__ import annotations
 
+import math
 import re
 import sys
 from collections.abc import Iterator
@@ -62,6 +71,7 @@ from scenarios.folder_tool import fmt, folder_tool_main, print_table
 from scenarios.metrics import roll_tracking_rows
 from scenarios.runner import nominal_params
 
+STEADY_ROLL_RATE_DEG_S = 3.0  # [deg/s] a tracked row rolling slower than this is steady
 SLOW_WINDOW_S = 1.0  # [s] the slow part's averaging window (the law's settling is ~0.5 s)
 MOVING_TARGET_DEG_S = 5.0  # [deg/s] a target moving faster than this is "moving"
 
@@ -110,27 +120,20 @@ def error_response(forcing: np.ndarray, dt: float, kp: float, kd: float,
     return out
 
 
-def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: float, kd: float) -> dict[str, float] | None:
-    """The module docstring's split by cause for one run [deg], None without tracked rows or
-    the columns it needs."""
-    if any(c not in trajectory for c in CAUSE_COLUMNS):
-        return None
+def law_forcing(trajectory: dict[str, np.ndarray], params: TruckParams, kd: float) -> dict[str, np.ndarray]:
+    """The three forcings of the module docstring's error equation per row [rad/s^2]:
+    ``model``, ``steer`` and ``target`` (n,), in the law's frame. Needs CAUSE_COLUMNS."""
     t = trajectory["t"].astype(float)
-    up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
-    sel = roll_tracking_rows(t, up)
-    if sel.sum() < 2:
-        return None
     dt = float(np.median(np.diff(t)))
     # the law's frame: the roll and rate it saw (a calibration error or a delay is the plant's
     # business, and so lands in d_model), as the metric measures the observed roll
     roll, rate = trajectory["roll_observed"].astype(float), trajectory["roll_rate_observed"].astype(float)
     speed, yaw_rate = trajectory["speed"].astype(float), trajectory["yaw_rate"].astype(float)
-    target = trajectory["roll_target"].astype(float)
     drift = np.array([roll_drift(params, r) for r in roll])
     gain = np.array([roll_gain(params, r, v) for r, v in zip(roll, speed, strict=True)])
     # the forcing over period i moves the state from row i to row i + 1: forward differences
     roll_dd = np.append(np.diff(rate) / dt, 0.0)
-    target_dot = np.gradient(target, dt)
+    target_dot = np.gradient(trajectory["roll_target"].astype(float), dt)
     # the target rate the law fed to its e_dot (balance.bem_rate_time_constant; 0 without it)
     law_rate = trajectory.get("roll_target_rate", np.zeros(t.size)).astype(float)
     u_law = trajectory["u_yaw_roll_law"].astype(float)
@@ -145,7 +148,24 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     else:  # older records: the GP's mean at the state, the nominal input gain
         model = roll_dd - drift - gain * yaw_rate - trajectory["gp_mean_roll"].astype(float)
         steer = gain * (yaw_rate - u_law)
-    forcing = {"model": model, "steer": steer, "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt)}
+    return {"model": model, "steer": steer, "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt)}
+
+
+def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: float, kd: float) -> dict[str, float] | None:
+    """The module docstring's split by cause for one run [deg], None without tracked rows or
+    the columns it needs."""
+    if any(c not in trajectory for c in CAUSE_COLUMNS):
+        return None
+    t = trajectory["t"].astype(float)
+    up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
+    sel = roll_tracking_rows(t, up)
+    if sel.sum() < 2:
+        return None
+    dt = float(np.median(np.diff(t)))
+    roll, rate = trajectory["roll_observed"].astype(float), trajectory["roll_rate_observed"].astype(float)
+    target = trajectory["roll_target"].astype(float)
+    target_dot = np.gradient(target, dt)
+    forcing = law_forcing(trajectory, params, kd)
     # every response starts at the first balanced row, so that the model's error before the
     # tracked rows begin is counted as the model's, not as the start's
     i0 = int(np.argmax(up))
@@ -159,6 +179,43 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     out["unexplained_rms"] = _rms(np.degrees((e[i0:] - total)[rows]))
     # the error with the model part taken out: what a perfect model would leave on this run
     out["without_model_rms"] = _rms(np.degrees((e[i0:] - parts["model"])[rows]))
+    return out
+
+
+def truck_split(trajectory: dict[str, np.ndarray], params: TruckParams, kd: float,
+                randomization: dict[str, float] | None) -> dict[str, float] | None:  # fmt: skip
+    """One run's steady model error (module docstring): its mean and sd [rad/s^2] over the
+    steady tracked rows, and the truck's ``com_dz`` [m] (NaN where not recorded). None without
+    the columns or with fewer than 10 steady rows."""
+    if any(c not in trajectory for c in CAUSE_COLUMNS):
+        return None
+    t = trajectory["t"].astype(float)
+    up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
+    steady = roll_tracking_rows(t, up) & (
+        np.abs(np.degrees(trajectory["roll_rate_observed"].astype(float))) < STEADY_ROLL_RATE_DEG_S
+    )
+    steady[-1] = False  # the last row has no forward difference
+    if steady.sum() < 10:
+        return None
+    model = law_forcing(trajectory, params, kd)["model"][steady]
+    com = float(randomization["com_dz"]) if randomization and "com_dz" in randomization else math.nan
+    return {"bias": float(model.mean()), "sd": float(model.std()), "com_dz": com}
+
+
+def truck_rows(runs: dict[str, list[dict[str, float]]]) -> list[dict[str, Any]]:
+    """Per case: runs, the steady model error's mean, sd between runs and mean sd within one
+    [rad/s^2], and its correlation with com_dz (None unless every run has it and it varies)."""
+    out = []
+    for case, rs in sorted(runs.items()):
+        bias = np.array([r["bias"] for r in rs])
+        com = np.array([r["com_dz"] for r in rs])
+        corr = None
+        if bias.size >= 3 and np.isfinite(com).all() and com.std() > 0 and bias.std() > 0:
+            corr = float(np.corrcoef(bias, com)[0, 1])
+        out.append({
+            "case": case, "runs": len(rs), "bias_mean": float(bias.mean()), "bias_between_sd": float(bias.std()),
+            "within_sd": float(np.mean([r["sd"] for r in rs])), "corr_com_dz": corr,
+        })  # fmt: skip
     return out
 
 
@@ -188,6 +245,7 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
     (``cause_runs`` counts those)."""
     groups: dict[str, list[dict[str, float]]] = {}
     causes: dict[str, list[dict[str, float]]] = {}
+    trucks: dict[str, list[dict[str, float]]] = {}
     for case, traj, summary in _runs(sweep_dir):
         got = run_split(traj)
         if got is None:
@@ -198,12 +256,19 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
             cause = cause_split(traj, params, float(summary["kp"]), float(summary["kd"]))
             if cause is not None:
                 causes.setdefault(case, []).append(cause)
+            truck = truck_split(traj, params, float(summary["kd"]), summary.get("plant_randomization"))
+            if truck is not None:
+                trucks.setdefault(case, []).append(truck)
     rows = _mean_rows(groups)
     by_cause = {r["case"]: r for r in _mean_rows(causes)}
+    by_truck = {r["case"]: r for r in truck_rows(trucks)}
     for row in rows:
         c = by_cause.get(row["case"], {"runs": 0})
         row["cause_runs"] = c.pop("runs")
         row.update({f"cause_{k}": v for k, v in c.items() if k != "case"})
+        k = by_truck.get(row["case"], {"runs": 0})
+        row["truck_runs"] = k.pop("runs")
+        row.update({f"truck_{key}": v for key, v in k.items() if key != "case"})
     return rows
 
 
@@ -217,6 +282,13 @@ def print_split(rows: list[dict[str, Any]]) -> None:
         header = ("case", "runs", "rms [deg]", "model", "steer", "target motion", "start", "unexplained", "without model")
         keys = ("rms", "model_rms", "steer_rms", "target_rms", "start_rms", "unexplained_rms", "without_model_rms")
         print_table(header, [(r["case"], str(r["cause_runs"]), *(fmt(r[f"cause_{k}"]) for k in keys)) for r in with_cause])
+    with_truck = [r for r in rows if r["truck_runs"]]
+    if with_truck:
+        print()
+        header = ("case", "runs", "steady model error [rad/s^2]", "sd between trucks", "sd within a run",
+                  "correlation with the CoM offset")  # fmt: skip
+        keys = ("bias_mean", "bias_between_sd", "within_sd", "corr_com_dz")
+        print_table(header, [(r["case"], str(r["truck_runs"]), *(fmt(r[f"truck_{k}"]) for k in keys)) for r in with_truck])
 
 
 def main(argv: list[str] | None = None) -> int:

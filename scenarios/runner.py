@@ -339,6 +339,9 @@ def _run_scenario(
         summary["roll_band_deg"] = list(band.used.degrees())
         summary["roll_band_narrowed"] = band.narrowed
         summary["plant_roll_limits_deg"] = list(band.physical.degrees()) if band.physical else None
+        # which truck this run drove: the twin's randomisation draw (None for other plants)
+        drawn = getattr(plant, "random_sample", None)
+        summary["plant_randomization"] = drawn.as_record() if drawn is not None else None
         # before summary.json (written last, it marks a complete record); never raises
         summary.update(recording.finish(recorder, trajectory, events, summary))
         results.write_run(out_dir, summary, trajectory, events, spec)

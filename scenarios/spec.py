@@ -71,6 +71,10 @@ conversion happens here and nowhere else). Schema (``*`` = required)::
                                                                              (twin default)
                  phi_g_error_deg    float  balance-angle calibration error of the roll
                                            the controller sees [deg], |.| <= 10          (0)
+                 randomize_com_height_m
+                                    float  half-range of the CoM-height draw [m], in
+                                           [0, 0.05]; 0 keeps every truck's CoM nominal
+                                                                             (0.01)
 
 Exactly one of ``[goal]`` and ``[reference]``. Every error is a :class:`ScenarioError` with
 one line naming the key, e.g. ``scenario.toml: obstacles[0].radius must be > 0, got -1.0``.
@@ -243,6 +247,7 @@ class TwinSpec:
     servo_delay_s: float | None = None
     sensor_noise: float | None = None
     phi_g_error_deg: float = 0.0
+    randomize_com_height_m: float | None = None
 
     def twin_config_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``twin.mujoco_twin.TwinConfig`` (radians for the phi_G
@@ -256,6 +261,10 @@ class TwinSpec:
         for key in ("friction", "servo_delay_s", "sensor_noise"):
             if getattr(self, key) is not None:
                 kwargs[key] = getattr(self, key)
+        if self.randomize_com_height_m is not None:
+            from twin.randomize import RandomizationRanges
+
+            kwargs["ranges"] = RandomizationRanges(com_height_m=self.randomize_com_height_m)
         return kwargs
 
 
@@ -450,6 +459,7 @@ def _twin_spec(tt: _Table) -> TwinSpec:
         servo_delay_s=tt.float("servo_delay_s", None, ge=0.0),
         sensor_noise=tt.float("sensor_noise", None, ge=0.0),
         phi_g_error_deg=tt.float("phi_g_error_deg", 0.0, ge=-10.0, le=10.0),
+        randomize_com_height_m=tt.float("randomize_com_height_m", None, ge=0.0, le=0.05),
     )
     tt.done()
     return twin

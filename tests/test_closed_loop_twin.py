@@ -197,3 +197,22 @@ def test_the_papers_band_on_the_twin_is_narrowed_to_the_training_wheel_and_succe
     tr = rec.trajectory
     up = tr["two_wheel"].astype(bool) & tr["phase_balance"].astype(bool)
     assert tr["roll_target"][up].max() <= math.radians(hi) + 1e-9
+
+
+def test_a_twin_run_records_which_truck_it_drove(_run) -> None:
+    """summary.json's plant_randomization is the seed's draw: within the documented ranges,
+    the same for the same seed, another for another seed."""
+    from twin.randomize import RandomizationRanges
+
+    a = _run("twin-obstacle", 6, "duration_s=0.2")[1].summary["plant_randomization"]
+    nominal_com = _run("twin-obstacle", 6, "duration_s=0.2", "twin.randomize_com_height_m=0")[1].summary
+    again = _run("twin-obstacle", 6, "duration_s=0.2")[1].summary["plant_randomization"]
+    other = _run("twin-obstacle", 7, "duration_s=0.2")[1].summary["plant_randomization"]
+    ranges = RandomizationRanges()
+    assert a == again and a != other
+    for d in (a, other):
+        assert abs(d["com_dz"]) <= ranges.com_height_m and abs(d["mass_scale"] - 1.0) <= ranges.mass_rel
+        assert 0.0 <= d["servo_delay_s"] <= ranges.servo_delay_max_s
+    # with the CoM draw's range at 0 the truck keeps its CoM, the rest of the draw is the seed's
+    assert nominal_com["plant_randomization"]["com_dz"] == 0.0
+    assert nominal_com["plant_randomization"]["mass_scale"] == a["mass_scale"]

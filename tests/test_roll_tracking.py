@@ -137,3 +137,26 @@ def test_cause_split_takes_the_laws_own_input_gain_where_it_is_recorded() -> Non
     assert got["model_rms"] < 0.02 * got["rms"] and got["steer_rms"] < 1e-9
     assert got["target_rms"] == pytest.approx(got["rms"], rel=0.05)
     assert old["model_rms"] > 0.2 * old["rms"]
+
+
+def test_truck_split_finds_a_steady_model_error_that_follows_the_truck() -> None:
+    """Trucks whose steady roll-acceleration error is set by their CoM offset: each run's
+    steady model error is its own, and across the runs it follows com_dz."""
+    from scenarios.roll_tracking import truck_rows, truck_split
+
+    n = 600
+    coms = [-0.008, -0.002, 0.003, 0.009]
+    runs = []
+    for com in coms:
+        bias = np.full(n, 40.0 * com)  # [rad/s^2]
+        run, p = closed_loop_run(bias, np.zeros(n), np.zeros(n), n=n)
+        got = truck_split(run, p, 12.0, {"com_dz": com, "mass_scale": 1.0})
+        assert got is not None
+        assert got["bias"] == pytest.approx(40.0 * com, rel=0.02) and got["sd"] < 0.02 * abs(got["bias"])
+        runs.append(got)
+    (row,) = truck_rows({"case": runs})
+    assert row["runs"] == 4 and row["corr_com_dz"] > 0.999
+    assert row["bias_between_sd"] == pytest.approx(40.0 * np.std(coms), rel=1e-2)
+    # without the draw recorded there is no correlation to give
+    bare = truck_split(run, p, 12.0, None)
+    assert bare is not None and truck_rows({"case": [bare, bare, bare]})[0]["corr_com_dz"] is None

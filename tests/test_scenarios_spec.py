@@ -370,3 +370,14 @@ def test_ramp_is_placed_where_the_truck_is_at_start_s() -> None:
     assert r.y == pytest.approx(spec.start.y + dist * math.sin(math.radians(30)))
     fixed = ramp(load_scenario("twin-ramp", ["initiation.ramp_distance_m=1.5"]))
     assert fixed is not None and fixed.x == pytest.approx(1.5)
+
+
+def test_the_twins_com_height_draw_range_is_a_checked_key(tmp_path: Path) -> None:
+    from twin.randomize import RandomizationRanges
+
+    spec = load_scenario("twin-obstacle", ["twin.randomize_com_height_m=0"])
+    ranges = spec.twin.twin_config_kwargs()["ranges"]
+    assert ranges.com_height_m == 0.0 and ranges.mass_rel == RandomizationRanges().mass_rel
+    assert "ranges" not in load_scenario("twin-obstacle").twin.twin_config_kwargs()
+    msg = error_of(tmp_path, GOOD + "\n[twin]\nrandomize_com_height_m = 0.2\n")
+    assert "twin.randomize_com_height_m" in msg

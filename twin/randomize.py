@@ -41,13 +41,19 @@ class RandomizationRanges:
 
 @dataclass(frozen=True)
 class RandomSample:
-    """The multipliers/offsets drawn for one reset (identity when not randomising)."""
+    """The multipliers/offsets drawn for one reset (identity when not randomising): mass and
+    friction scales, the chassis CoM's height offset [m], the servo delay added [s], the
+    sensor-noise scale."""
 
     mass_scale: float = 1.0
     com_dz: float = 0.0
     friction_scale: float = 1.0
     servo_delay_s: float = 0.0
     noise_scale: float = 1.0
+
+    def as_record(self) -> dict[str, float]:
+        """The draw as plain floats, for a run's record (``summary.json``, an episode log)."""
+        return {k: float(getattr(self, k)) for k in self.__dataclass_fields__}
 
 
 def draw(
