@@ -221,6 +221,7 @@ class LearningConfig:
     gp_input_iterations: int = param(0, "", "fixed-point steps for the GP term's steer dependence in the roll law", ge=0)
     gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt; "input_gain": the roll law and filter take the learned d mu / d steer_rate as a change of their input gain (control.balance)')
     gp_planar: bool = param(True, "", "the GP's lateral planar mean in the prediction and the nominal law")
+    gp_steer_time_constant: float = param(0.15, "s", "the GP is asked at the state with the measured steer low-passed over this (0, or an ideal steering, steering.servo_time_constant = 0: the measured steer): its steer slope was learnt in balanced turns, where the steer moves with the roll, and fed back at the servo's own pace it closed an ~8 Hz loop through the steering at the band's edge (docs/learning.md)", ge=0.0)
 
 
 PresetName = Literal["project", "paper"]

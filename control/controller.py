@@ -31,7 +31,7 @@ from control.paths import PlannedPath
 from control.residual import ResidualModel, ResidualQuery, ZeroResidual
 from control.roll_filter import filter_yaw_rate, roll_barrier_gains
 from control.safe_planner import SafePlanner, SafePlannerState
-from control.steering import SteeringState, steer_command
+from control.steering import SteeringState, slow_steer, steer_command
 from control.types import Command, Obstacle, Ramp, Reference, RollBand, TruckState
 
 
@@ -129,7 +129,7 @@ class SkiStuntController:
             guidance=self.guidance.reset(obs, ref),
             safe_planner=self.safe_planner.reset(),
             balance=BalanceState(),
-            steering=SteeringState(steer_cmd=steer, steer_measured=steer),
+            steering=SteeringState(steer_cmd=steer, steer_measured=steer, steer_slow=steer),
         )
         return self.state
 
@@ -145,8 +145,13 @@ class SkiStuntController:
         # the phase, then the learned residual at the state (Algorithm 1 line 3); the GP knows
         # the truck on two wheels only (its data): before the handover it has no say
         phase_state = self.guidance.advance_phase(st.guidance, obs)
-        if phase_state.phase == "balance":
-            mu, sig, along = self._residual_along(obs, st)
+        balancing = phase_state.phase == "balance"
+        # the GP's steer slope closes a loop through the servo's lag; an ideal steering has none
+        tau_gp = cfg.learning.gp_steer_time_constant if cfg.steering.servo_time_constant > 0 else 0.0
+        steer_gp = slow_steer(st.steering.steer_slow, obs.steer, tau_gp, cfg.dt,
+                              balancing and st.guidance.phase == "balance")  # fmt: skip
+        if balancing:
+            mu, sig, along = self._residual_along(obs, st, steer_gp)
         else:
             mu, sig, along = np.zeros(3), np.zeros(3), np.zeros((cfg.mpc.horizon, 3))
         lateral = along[0, :2]
@@ -173,7 +178,7 @@ class SkiStuntController:
             u_applied, f_active, f_infeasible = f.u_yaw, f.active, f.infeasible
         # steering
         steer = steer_command(p, cfg, st.steering, obs, u_applied)
-        self.state = ControllerState(gs, sps, bs, SteeringState(steer.steer, obs.steer))
+        self.state = ControllerState(gs, sps, bs, SteeringState(steer.steer, obs.steer, steer_gp))
 
         pos = np.array([obs.x, obs.y])
         lin = sp.linearization
@@ -216,7 +221,7 @@ class SkiStuntController:
 
     # ------------------------------------------------------------------ pieces
     def _residual_along(
-        self, obs: TruckState, st: ControllerState
+        self, obs: TruckState, st: ControllerState, steer: float
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The learned residual (Algorithm 1 line 3) in one query along the plan
         (``ResidualModel.predict_along``): at the observed state and at the states the last
@@ -226,14 +231,15 @@ class SkiStuntController:
         (zero unless ``learning.gp_planar``) and the roll mean. Only the normal part: the
         drive's speed loop holds the set speed and so absorbs the tangential part; fed in whole,
         the prediction drifts in speed and the plan steers against a speed error. Steer at a
-        predicted step from its planned yaw rate (the kinematic map), steer rate 0."""
+        predicted step from its planned yaw rate (the kinematic map), steer rate 0; at the
+        state ``steer`` [rad], the measured steer low-passed (``control.steering.slow_steer``)."""
         cfg, p = self.cfg, self.p
         lc = cfg.learning
         h = cfg.mpc.horizon
         # rows: the state, then the states ahead; columns [x, y, x_dot, y_dot, roll,
         # roll_rate, steer, speed] (one block, so that the query's fields are its columns)
         rows = np.empty((h, 8))
-        rows[0] = (obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, obs.steer, obs.speed)
+        rows[0] = (obs.x, obs.y, obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, steer, obs.speed)
         pred_s = st.safe_planner.predicted
         if pred_s is not None and h > 1:
             ahead = rows[1:, :6]  # (H - 1, 6): [x, y, x_dot, y_dot, roll, roll_rate]

@@ -14,11 +14,22 @@ from control.types import TruckState
 
 @dataclass(frozen=True)
 class SteeringState:
-    """Last cycle's steer command [rad] (the rate limit) and the measured steer [rad] (the
-    GP's "measured" steer rate)."""
+    """Last cycle's steer command [rad] (the rate limit), the measured steer [rad] (the
+    GP's "measured" steer rate) and the measured steer low-passed on two wheels [rad] (the
+    steer the GP is asked at the state, ``slow_steer``)."""
 
     steer_cmd: float = 0.0
     steer_measured: float = 0.0
+    steer_slow: float = 0.0
+
+
+def slow_steer(previous: float, measured: float, time_constant: float, dt: float, balancing_last: bool) -> float:
+    """The measured steer through a first-order low-pass of ``time_constant`` [s] (0 = the
+    measured steer), restarted at the measured steer on the first balanced cycle:
+    s_k = s_{k-1} + dt / (tau + dt) (delta_k - s_{k-1}) [rad]."""
+    if time_constant <= 0 or not balancing_last:
+        return measured
+    return previous + dt / (time_constant + dt) * (measured - previous)
 
 
 def steer_command(

@@ -35,7 +35,7 @@ from control.residual import ResidualModel, ResidualQuery
 
 SPEEDS = (1.5, 2.0, 2.5, 3.0, 3.5)  # [m/s] the two-wheel speeds the scenarios drive
 ROLLS_DEG = (-8.0, -3.0, 0.0, 3.0)  # the twin's band is about [-12, +3.5] deg
-STEER_STEP = 0.02  # [rad] central-difference step (the twin GP's roll-output steer length scale is ~0.06 rad)
+STEER_STEP = 0.005  # [rad] central-difference step, a twelfth of the twin GP's roll-output steer length scale (~0.06 rad): the difference's error goes as (step / scale)^2
 RATE_STEP = 0.1  # [rad/s] for the roll-rate and steer-rate slopes
 
 

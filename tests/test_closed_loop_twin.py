@@ -216,3 +216,29 @@ def test_a_twin_run_records_which_truck_it_drove(_run) -> None:
     # with the CoM draw's range at 0 the truck keeps its CoM, the rest of the draw is the seed's
     assert nominal_com["plant_randomization"]["com_dz"] == 0.0
     assert nominal_com["plant_randomization"]["mass_scale"] == a["mass_scale"]
+
+
+def _fast_roll_rate_rms(trajectory) -> float:
+    """[deg/s] rms over the tracked rows of the observed roll rate less its 0.5 s moving
+    average: a limit cycle's signature."""
+    from scipy.ndimage import uniform_filter1d
+
+    from scenarios.metrics import roll_tracking_rows
+
+    t = trajectory["t"]
+    up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
+    sel = roll_tracking_rows(t, up)
+    rate = np.degrees(trajectory["roll_rate_observed"])
+    fast = rate - uniform_filter1d(rate, 25)
+    return float(np.sqrt(np.mean(fast[sel] ** 2)))
+
+
+def test_the_gp_closes_no_loop_through_the_steer_at_the_bands_edge(_run) -> None:
+    """A truck of nominal CoM holding the weak side's edge at 1.5 m/s round twin-obstacle's
+    obstacle: with the GP in the law (no integral terms) its roll rate cycles no more than
+    without it (asked at the measured steer, the GP's steer slope closed an ~8 Hz cycle)."""
+    common = ("duration_s=8", "twin.randomize_com_height_m=0", "controller.integral=false")
+    _, with_gp = _run("twin-obstacle", 1, *common, gp=True)
+    _, without = _run("twin-obstacle", 1, *common)
+    assert with_gp.summary["two_wheel_s"] > 4.0
+    assert _fast_roll_rate_rms(with_gp.trajectory) < 1.5 * _fast_roll_rate_rms(without.trajectory) + 0.2

@@ -134,3 +134,35 @@ def test_a_roll_residual_along_the_plan_moves_the_prediction() -> None:
     every[:, 2] = 2.0
     np.testing.assert_allclose(closed_loop_rollout(s0, u, every, model, 0.02).s, const)
 
+
+
+def test_the_state_is_asked_at_the_low_passed_steer() -> None:
+    """The state's query carries the measured steer through the first-order low-pass of
+    ``learning.gp_steer_time_constant``, from the steer at the reset (this truck starts on
+    two wheels) or on the first balanced cycle; at 0 it is the measured steer."""
+    from control.steering import slow_steer
+
+    tau, dt = 0.15, 0.02
+    res = RecordingResidual((0.0, 0.0, 0.3))
+    ctl = _controller(ControllerConfig().with_fields("learning", gp_steer_time_constant=tau), res)
+    steers = (0.02, 0.06, -0.03, 0.05)
+    s = 0.0  # the reset's steer
+    for k, steer in enumerate(steers):
+        res.queries.clear()
+        ctl.step(_state(dt * k, steer), REF)
+        s += dt / (tau + dt) * (steer - s)
+        assert math.isclose(float(res.queries[0].steer[0]), s, rel_tol=1e-12)
+    # a step in the measured steer moves the slow steer by dt / (tau + dt) of it per cycle
+    assert slow_steer(0.0, 1.0, tau, dt, True) == dt / (tau + dt)
+    assert slow_steer(0.3, 1.0, 0.0, dt, True) == 1.0 and slow_steer(0.3, 1.0, tau, dt, False) == 1.0
+    # without the low-pass, or with an ideal steering (no servo lag to close a loop through)
+    for cfg in (
+        ControllerConfig().with_fields("learning", gp_steer_time_constant=0.0),
+        ControllerConfig().with_fields("steering", servo_time_constant=0.0),
+    ):
+        raw = RecordingResidual((0.0, 0.0, 0.3))
+        ctl = _controller(cfg, raw)
+        for k, steer in enumerate(steers):
+            raw.queries.clear()
+            ctl.step(_state(dt * k, steer), REF)
+            assert float(raw.queries[0].steer[0]) == steer

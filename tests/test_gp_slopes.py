@@ -29,7 +29,10 @@ def test_slopes_match_the_analytic_steer_map_and_a_wider_difference() -> None:
         q = ResidualQuery.single(speed, 0.0, roll, 0.0, s, speed, 0.0)
         return float(gp.predict(q, variance=False, roll_gradient=False).mean[0, 2])
 
-    narrow = (mu(steer + 0.01) - mu(steer - 0.01)) / 0.02
+    from scenarios.gp_slopes import STEER_STEP
+
+    half = 0.5 * STEER_STEP
+    narrow = (mu(steer + half) - mu(steer - half)) / (2.0 * half)
     assert r.d_mu_d_steer == pytest.approx(narrow, rel=0.05, abs=0.2)
     beta = 1.0 - math.exp(-cfg.dt / cfg.steering.servo_time_constant)
     assert r.loop_gain == pytest.approx(r.d_mu_d_steer * beta * r.kappa / r.g_roll)

@@ -284,3 +284,21 @@ def test_roll_dynamics_against_the_nominal_model() -> None:
     assert r["rms_residual_extended"] < r["rms_residual_nominal"]
     assert r["rms_residual_fitted"] < 0.1 * r["rms_roll_dd"]
     assert nominal.roll_drift(TruckParams.paper_table1(), 0.0) == 0.0
+
+
+def test_the_controller_models_the_servo_lag_each_plant_reports(twin: TruckTwin) -> None:
+    """The twin's steering servo (MuJoCo pid, kv / kp) has a lag, the analytic plant's steer is
+    its command; ``scenarios.runner.build_controller`` gives the controller the plant's."""
+    from scenarios.runner import build_controller, make_plant
+    from scenarios.spec import controller_config, load_scenario
+
+    servo = twin.model.actuator(names.STEER_SERVO)
+    assert twin.steering_time_constant() == pytest.approx(-servo.biasprm[2] / -servo.biasprm[1])
+    for name, plant_name in (("twin-obstacle", "twin"), ("paper-a", "analytic")):
+        spec = load_scenario(name)
+        plant = make_plant(spec, plant_name)
+        plant.reset(StartPose(speed=2.0))
+        cfg = controller_config(spec, use_cbf=True, use_gp=False)
+        ctl, _ = build_controller(spec, plant_name, plant, cfg, None)
+        assert ctl.cfg.steering.servo_time_constant == plant.steering_time_constant()
+    assert make_plant(load_scenario("paper-a"), "analytic").steering_time_constant() == 0.0

@@ -180,6 +180,10 @@ class AnalyticPlant:
     def true_accelerations(self) -> TrueAccelerations:
         return TrueAccelerations(float(self._acc[0]), float(self._acc[1]), float(self._acc[2]))
 
+    def steering_time_constant(self) -> float:
+        """[s] 0: the steer is the command (within ``steer_rate_max``, a slew limit, not a lag)."""
+        return 0.0
+
     def roll_limits(self) -> RollBand:
         """[rad] The roll this plant physically allows: from four wheels down (-phi_G) to the
         training wheel's stop, or without one to the angle past which the run is lost."""

@@ -124,6 +124,11 @@ class Plant(Protocol):
         one). The controller plans and filters within the scenario's band intersected with it."""
         ...
 
+    def steering_time_constant(self) -> float:
+        """[s] The steering's first-order lag to its set point (0: the steer is the command);
+        the controller's servo model takes it (``steering.servo_time_constant``)."""
+        ...
+
     def true_state(self) -> TruckState:
         """Noise-free, delay-free state (for residual learning and metrics, never control)."""
         ...

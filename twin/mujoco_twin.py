@@ -629,6 +629,12 @@ class TruckTwin:
         offset = self.phi_g + self.config.phi_g_error
         return RollBand(-offset, self._stop_tilt - offset)
 
+    def steering_time_constant(self) -> float:
+        """[s] kv / kp of the steering servo (MuJoCo's pid actuator: biasprm = [0, -kp, -kv]),
+        its lag to the set point; the randomised servo delay comes on top."""
+        bias = self.model.actuator(names.STEER_SERVO).biasprm
+        return float(bias[2] / bias[1])
+
     def footprint_radius(self) -> float:
         """[m] How far the truck's collision geoms reach beyond C2 in the ground plane, in
         the current pose: the largest horizontal distance from C2 to a corner of any truck
