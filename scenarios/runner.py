@@ -122,11 +122,13 @@ def build_controller(
     residual: ResidualModel | None,
 ) -> tuple[SkiStuntController, BandChoice]:
     """The controller for ``spec`` on ``plant`` (reset already): the servo model is the
-    steering lag the plant reports, the barriers grow obstacles by the body's reach it reports, the roll band is the scenario's intersected with what
-    the plant allows (``control.turns.usable_roll_band``), the ramp is the scenario's, and the
-    sharp-turn lift model is the plant's characterisation where there is one."""
+    steering lag the plant reports unless the scenario sets ``servo_time_constant``, the
+    barriers grow obstacles by the body's reach it reports, the roll band is the scenario's
+    intersected with what the plant allows (``control.turns.usable_roll_band``), the ramp is
+    the scenario's, and the sharp-turn lift model is the plant's characterisation where there
+    is one."""
     lag = getattr(plant, "steering_time_constant", None)
-    if lag is not None:  # the controller's servo model is the plant's
+    if lag is not None and "servo_time_constant" not in spec.controller:
         cfg = cfg.with_fields("steering", servo_time_constant=float(lag()))
     footprint = getattr(plant, "footprint_radius", None)
     if footprint is not None:

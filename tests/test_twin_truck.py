@@ -302,3 +302,9 @@ def test_the_controller_models_the_servo_lag_each_plant_reports(twin: TruckTwin)
         ctl, _ = build_controller(spec, plant_name, plant, cfg, None)
         assert ctl.cfg.steering.servo_time_constant == plant.steering_time_constant()
     assert make_plant(load_scenario("paper-a"), "analytic").steering_time_constant() == 0.0
+    # a scenario's own servo model stands
+    spec = load_scenario("paper-a", ["controller.servo_time_constant=0.05"])
+    plant = make_plant(spec, "analytic")
+    plant.reset(StartPose(speed=2.0))
+    cfg = controller_config(spec, use_cbf=True, use_gp=False)
+    assert build_controller(spec, "analytic", plant, cfg, None)[0].cfg.steering.servo_time_constant == 0.05
