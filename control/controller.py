@@ -116,6 +116,9 @@ class SkiStuntController:
         self.safe_planner = SafePlanner(params, config, self.obstacles, self.guidance.ramp_obstacle)
         self.balance = Balance(params, config, self.residual, self.guidance.two_wheel_turns)
         self.roll_gains = roll_barrier_gains(config)
+        # the GP's steer slope closes a loop through the servo's lag; an ideal steering has none
+        lc = config.learning
+        self._gp_steer_tau = lc.gp_steer_time_constant if config.steering.servo_time_constant > 0 else 0.0
         # the diagnostics' obstacle barriers: each centre [m] and keep-out radius [m], once
         self._obs_discs = tuple((np.array([o.x, o.y]), o.radius + o.buffer) for o in self.obstacles)
         self.obs_gains = self.safe_planner.gains
@@ -146,9 +149,7 @@ class SkiStuntController:
         # the truck on two wheels only (its data): before the handover it has no say
         phase_state = self.guidance.advance_phase(st.guidance, obs)
         balancing = phase_state.phase == "balance"
-        # the GP's steer slope closes a loop through the servo's lag; an ideal steering has none
-        tau_gp = cfg.learning.gp_steer_time_constant if cfg.steering.servo_time_constant > 0 else 0.0
-        steer_gp = slow_steer(st.steering.steer_slow, obs.steer, tau_gp, cfg.dt,
+        steer_gp = slow_steer(st.steering.steer_slow, obs.steer, self._gp_steer_tau, cfg.dt,
                               balancing and st.guidance.phase == "balance")  # fmt: skip
         if balancing:
             mu, sig, along = self._residual_along(obs, st, steer_gp)

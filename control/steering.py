@@ -23,11 +23,11 @@ class SteeringState:
     steer_slow: float = 0.0
 
 
-def slow_steer(previous: float, measured: float, time_constant: float, dt: float, balancing_last: bool) -> float:
+def slow_steer(previous: float, measured: float, time_constant: float, dt: float, continuing: bool) -> float:
     """The measured steer through a first-order low-pass of ``time_constant`` [s] (0 = the
-    measured steer), restarted at the measured steer on the first balanced cycle:
-    s_k = s_{k-1} + dt / (tau + dt) (delta_k - s_{k-1}) [rad]."""
-    if time_constant <= 0 or not balancing_last:
+    measured steer): s_k = s_{k-1} + dt / (tau + dt) (delta_k - s_{k-1}) [rad] while
+    ``continuing`` (this cycle and the last both balanced), else restarted at the measured steer."""
+    if time_constant <= 0 or not continuing:
         return measured
     return previous + dt / (time_constant + dt) * (measured - previous)
 

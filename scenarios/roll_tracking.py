@@ -151,9 +151,10 @@ def law_forcing(trajectory: dict[str, np.ndarray], params: TruckParams, kd: floa
     return {"model": model, "steer": steer, "target": -kd * (target_dot - law_rate) - np.gradient(target_dot, dt)}
 
 
-def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: float, kd: float) -> dict[str, float] | None:
+def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: float, kd: float,
+                forcing: dict[str, np.ndarray] | None = None) -> dict[str, float] | None:  # fmt: skip
     """The module docstring's split by cause for one run [deg], None without tracked rows or
-    the columns it needs."""
+    the columns it needs; ``forcing``: the run's ``law_forcing`` where the caller has it."""
     if any(c not in trajectory for c in CAUSE_COLUMNS):
         return None
     t = trajectory["t"].astype(float)
@@ -165,7 +166,7 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
     roll, rate = trajectory["roll_observed"].astype(float), trajectory["roll_rate_observed"].astype(float)
     target = trajectory["roll_target"].astype(float)
     target_dot = np.gradient(target, dt)
-    forcing = law_forcing(trajectory, params, kd)
+    forcing = forcing if forcing is not None else law_forcing(trajectory, params, kd)
     # every response starts at the first balanced row, so that the model's error before the
     # tracked rows begin is counted as the model's, not as the start's
     i0 = int(np.argmax(up))
@@ -183,10 +184,11 @@ def cause_split(trajectory: dict[str, np.ndarray], params: TruckParams, kp: floa
 
 
 def truck_split(trajectory: dict[str, np.ndarray], params: TruckParams, kd: float,
-                randomization: dict[str, float] | None) -> dict[str, float] | None:  # fmt: skip
+                randomization: dict[str, float] | None,
+                forcing: dict[str, np.ndarray] | None = None) -> dict[str, float] | None:  # fmt: skip
     """One run's steady model error (module docstring): its mean and sd [rad/s^2] over the
     steady tracked rows, and the truck's ``com_dz`` [m] (NaN where not recorded). None without
-    the columns or with fewer than 10 steady rows."""
+    the columns or with fewer than 10 steady rows; ``forcing`` as in ``cause_split``."""
     if any(c not in trajectory for c in CAUSE_COLUMNS):
         return None
     t = trajectory["t"].astype(float)
@@ -197,7 +199,7 @@ def truck_split(trajectory: dict[str, np.ndarray], params: TruckParams, kd: floa
     steady[-1] = False  # the last row has no forward difference
     if steady.sum() < 10:
         return None
-    model = law_forcing(trajectory, params, kd)["model"][steady]
+    model = (forcing if forcing is not None else law_forcing(trajectory, params, kd))["model"][steady]
     com = float(randomization["com_dz"]) if randomization and "com_dz" in randomization else math.nan
     return {"bias": float(model.mean()), "sd": float(model.std()), "com_dz": com}
 
@@ -251,12 +253,13 @@ def split_by_case(sweep_dir: Path) -> list[dict[str, Any]]:
         if got is None:
             continue
         groups.setdefault(case, []).append(got)
-        if {"kp", "kd", "plant"} <= summary.keys():
-            params = nominal_params(str(summary["plant"]))
-            cause = cause_split(traj, params, float(summary["kp"]), float(summary["kd"]))
+        if {"kp", "kd", "plant"} <= summary.keys() and all(c in traj for c in CAUSE_COLUMNS):
+            params, kd = nominal_params(str(summary["plant"])), float(summary["kd"])
+            forcing = law_forcing(traj, params, kd)  # once for both splits
+            cause = cause_split(traj, params, float(summary["kp"]), kd, forcing)
             if cause is not None:
                 causes.setdefault(case, []).append(cause)
-            truck = truck_split(traj, params, float(summary["kd"]), summary.get("plant_randomization"))
+            truck = truck_split(traj, params, kd, summary.get("plant_randomization"), forcing)
             if truck is not None:
                 trucks.setdefault(case, []).append(truck)
     rows = _mean_rows(groups)
