@@ -221,6 +221,17 @@ class LearningConfig:
     gp_input_iterations: int = param(0, "", "fixed-point steps for the GP term's steer dependence in the roll law", ge=0)
     gp_steer_rate: GpSteerRate = param("zero", "", '"zero": the quasi-steady residual mu(x, steer, 0); "measured": (steer - steer_prev) / dt; "input_gain": the roll law and filter take the learned d mu / d steer_rate as a change of their input gain (control.balance)')
     gp_planar: bool = param(True, "", "the GP's lateral planar mean in the prediction and the nominal law")
+    online: bool = param(True, "", "learn the truck's own roll residual while it drives: a small GP on what the fleet GP misses, from the run's measured roll accelerations (control.adaptation); only with the GP")
+    online_samples: int = param(100, "", "the samples the online GP holds (the newest)", ge=1)
+    online_every: int = param(2, "", "one sample every this many balanced cycles", ge=1)
+    online_bias_sd: float = param(0.5, "rad/s^2", "prior sd of the truck's constant roll offset from the fleet GP (on the twin's fleet, +-1 cm CoM draw, the steady error's sd between trucks is ~0.25)", gt=0.0)
+    online_local_sd: float = param(0.3, "rad/s^2", "prior sd of the online GP's local (squared-exponential) part", ge=0.0)
+    online_roll_scale: float = param(math.radians(5.0), "rad", "the local part's roll length scale", gt=0.0)
+    online_steer_scale: float = param(math.radians(5.0), "rad", "the local part's steer length scale", gt=0.0)
+    online_speed_scale: float = param(0.5, "m/s", "the local part's speed length scale", gt=0.0)
+    online_noise_sd: float = param(0.5, "rad/s^2", "noise sd of one measured roll residual (the twin's roll-rate noise, differenced over 2 dt, gives ~0.35)", gt=0.0)
+    online_settle_s: float = param(0.5, "s", "nothing is learnt this long after the truck comes onto two wheels or back into the band (contact transients)", ge=0.0)
+    online_gate: float = param(4.0, "", "a sample further than this many predictive sds from the online GP's mean is dropped", gt=0.0)
     gp_steer_time_constant: float = param(0.15, "s", "the GP is asked at the state with the measured steer low-passed over this (0, or an ideal steering, steering.servo_time_constant = 0: the measured steer): its steer slope was learnt in balanced turns, where the steer moves with the roll, and fed back at the servo's own pace it closed an ~8 Hz loop through the steering at the band's edge (docs/learning.md)", ge=0.0)
 
 

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from control.adaptation import OnlinePosterior, OnlineRollResidual, OnlineSample, online_sample
 from control.balance import Balance, BalanceState
 from control.barriers import obstacle_barrier, roll_barrier, roll_rate_barrier, sigma_margin
 from control.config import ControllerConfig
@@ -43,6 +44,7 @@ class ControllerState:
     safe_planner: SafePlannerState
     balance: BalanceState
     steering: SteeringState
+    online: OnlinePosterior = field(default_factory=OnlinePosterior)  # the truck's own roll residual
 
 
 @dataclass(frozen=True)
@@ -61,6 +63,8 @@ class Diagnostics:
     # the roll law's own model beside the nominal one: roll_dd = f + mu_law + (g + dg) u
     roll_mu_law: float  # mu_law [rad/s^2]: GP term (with its steer-rate offset) + roll integral
     roll_gain_change: float  # dg [rad/s^2 per rad/s]: the GP steer-rate term's input gain
+    online_roll: float  # the online GP's roll correction at the state [rad/s^2] (in gp_mean; 0 off two wheels)
+    online_samples: int  # the samples it holds
     bem_iterations: int
     h_obs: tuple[float, ...]  # obstacle barrier at the current state [m^2]
     h_roll: float
@@ -112,6 +116,10 @@ class SkiStuntController:
         self.obstacles = tuple(replace(o, buffer=o.buffer + fp) for o in obstacles)
         use_gp = residual is not None and config.learning.use_gp
         self.residual: ResidualModel = residual if use_gp else ZeroResidual()  # type: ignore[assignment]
+        # the truck's own roll residual, learnt on top of the GP from this run's data
+        self.online = OnlineRollResidual(self.residual, config.learning, config.dt) if use_gp and config.learning.online else None
+        if self.online is not None:
+            self.residual = self.online
         self.guidance = Guidance(params, config, self.band, self.obstacles, ramp, self.residual, lift)
         self.safe_planner = SafePlanner(params, config, self.obstacles, self.guidance.ramp_obstacle)
         self.balance = Balance(params, config, self.residual, self.guidance.two_wheel_turns)
@@ -128,6 +136,8 @@ class SkiStuntController:
         """The first state; with the reference, guidance plans a four-wheel start's approach
         here (longer than a cycle, once)."""
         steer = obs.steer if obs is not None else 0.0
+        if self.online is not None:
+            self.online.use(OnlinePosterior())
         self.state = ControllerState(
             guidance=self.guidance.reset(obs, ref),
             safe_planner=self.safe_planner.reset(),
@@ -151,6 +161,13 @@ class SkiStuntController:
         balancing = phase_state.phase == "balance"
         steer_gp = slow_steer(st.steering.steer_slow, obs.steer, self._gp_steer_tau, cfg.dt,
                               balancing and st.guidance.phase == "balance")  # fmt: skip
+        online_roll, online = 0.0, st.online
+        if self.online is not None:  # this run's data, before the residual is asked
+            q = self._state_query(obs, st, steer_gp)
+            sample = self._online_sample(obs, q) if balancing else None
+            online = self.online.update(st.online, sample)
+            self.online.use(online)
+            online_roll = float(self.online.correction(q)[0][0]) if balancing else 0.0
         if balancing:
             mu, sig, along = self._residual_along(obs, st, steer_gp)
         else:
@@ -179,7 +196,7 @@ class SkiStuntController:
             u_applied, f_active, f_infeasible = f.u_yaw, f.active, f.infeasible
         # steering
         steer = steer_command(p, cfg, st.steering, obs, u_applied)
-        self.state = ControllerState(gs, sps, bs, SteeringState(steer.steer, obs.steer, steer_gp))
+        self.state = ControllerState(gs, sps, bs, SteeringState(steer.steer, obs.steer, steer_gp), online)
 
         pos = np.array([obs.x, obs.y])
         lin = sp.linearization
@@ -195,6 +212,8 @@ class SkiStuntController:
             roll_target_rate=b.roll_target_rate,
             roll_mu_law=float(b.roll_mu),
             roll_gain_change=float(b.roll_gain_change),
+            online_roll=online_roll,
+            online_samples=online.samples,
             bem_iterations=b.bem_iterations,
             h_obs=tuple(obstacle_barrier(pos, c, rho) for c, rho in self._obs_discs),
             h_roll=roll_barrier(obs.roll, self.band.hi, p.phi_g),
@@ -284,6 +303,20 @@ class SkiStuntController:
         else:
             along[:, :2] = 0.0
         return mean[0], sig, along
+
+    def _state_query(self, obs: TruckState, st: ControllerState, steer: float) -> ResidualQuery:
+        """The residual query at the state, as row 0 of ``_residual_along``'s."""
+        lc = self.cfg.learning
+        rate = (obs.steer - st.steering.steer_measured) / self.cfg.dt if lc.gp_steer_rate == "measured" else 0.0
+        return ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, steer, obs.speed, rate)
+
+    def _online_sample(self, obs: TruckState, q: ResidualQuery) -> OnlineSample | None:
+        """This cycle's sample for the online GP (``control.adaptation``) at the state's query
+        ``q``; None outside the roll band (past its upper edge lies the training wheel, whose
+        push is no part of the truck's model)."""
+        if not self.band.lo < obs.roll < self.band.hi:
+            return None
+        return online_sample(self.p, obs.roll, obs.roll_rate, obs.speed, obs.steer, q, self.cfg.steering.min_speed)
 
     def _margins(self, sig: np.ndarray) -> tuple[float, float, float, float]:
         """(sigma margin on rho [m], the paper's margin on h [m^2], its margin on h_roll

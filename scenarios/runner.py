@@ -180,6 +180,8 @@ def _row(
         "roll_target_rate": diag.roll_target_rate,
         "roll_mu_law": diag.roll_mu_law,
         "roll_gain_change": diag.roll_gain_change,
+        "online_roll": diag.online_roll,
+        "online_samples": diag.online_samples,
         "u_yaw_nominal": diag.u_nom[1],
         "u_yaw_plan": diag.u_plan[1],
         "u_yaw_roll_law": diag.u_yaw_roll_law,

@@ -183,7 +183,9 @@ def test_a_heading_free_gp_learns_in_the_velocitys_frame_and_answers_in_the_worl
     )  # fmt: skip
     p = gp.predict(q)
     np.testing.assert_allclose(p.mean[:, 2], p.mean[0, 2], rtol=1e-8)
-    np.testing.assert_allclose(p.variance[:, 2], p.variance[0, 2], rtol=1e-8)
+    # the latent variance is prior - k K^-1 k, a difference of near-equal terms: its round-off
+    # is relative to the prior's, not to the (here ~1e-4 times smaller) result
+    np.testing.assert_allclose(p.variance[:, 2], p.variance[0, 2], rtol=1e-6)
     np.testing.assert_allclose(p.variance[:, 0] + p.variance[:, 1], p.variance[0, 0] + p.variance[0, 1], rtol=1e-9)
     # the planar mean in each query's velocity frame is one vector
     ch, sh = np.cos(heading), np.sin(heading)

@@ -34,8 +34,14 @@ def _recipe_args(model_path: Path) -> list[str]:
 
 
 def _with_out(argv: list[str], out: Path) -> list[str]:
+    """The command writing to ``out`` only: its --out replaced, any --ship dropped (a
+    recorded --ship names a file in the repository, which a test must not overwrite)."""
     i = argv.index("--out")
-    return [*argv[: i + 1], str(out), *argv[i + 2 :]]
+    argv = [*argv[: i + 1], str(out), *argv[i + 2 :]]
+    if "--ship" in argv:
+        j = argv.index("--ship")
+        argv = argv[:j] + argv[j + 2 :]
+    return argv
 
 
 def test_shipped_twin_gp_is_the_recipe_with_its_defaults() -> None:
