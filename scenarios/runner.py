@@ -341,6 +341,7 @@ def _run_scenario(
         summary["kp"], summary["kd"] = cfg.balance.kp, cfg.balance.kd
         summary["preset"] = spec.controller.get(PRESET_KEY, "project")
         summary["integral"] = cfg.balance.integral
+        summary["online_gp"] = ctl.online is not None  # the truck's own roll residual learnt
         summary["footprint_radius_m"] = cfg.barriers.footprint_radius
         summary["guidance"] = cfg.guidance.guidance
         summary["roll_band_deg"] = list(band.used.degrees())

@@ -133,3 +133,29 @@ def test_an_update_leaves_the_posterior_it_was_given_unchanged() -> None:
     again = model.update(post, replace(post.recent[-1], roll_rate=post.recent[-1].roll_rate + 0.01))
     assert again is not post
     assert np.array_equal(post.x, x) and np.array_equal(post.y, y)
+
+
+@pytest.mark.slow
+def test_on_the_twin_the_online_gp_takes_off_a_trucks_own_model_error(run_builtin) -> None:
+    """A truck whose CoM sits 5 % higher than the fleet's: with the fleet GP alone its steady
+    roll model error (true roll acceleration minus the law's model, ``scenarios.roll_tracking``)
+    stays; with the online GP most of it is learnt away, and the run is repeatable."""
+    from scenarios.gp_adapter import default_gp_path
+    from scenarios.roll_tracking import truck_split
+    from scenarios.runner import nominal_params
+
+    def run(online: bool):
+        _, rec = run_builtin("twin-obstacle", "twin.com_height_scale=1.05", f"controller.online={str(online).lower()}",
+                             plant="twin", seed=3, gp=default_gp_path("twin"))  # fmt: skip
+        split = truck_split(rec.trajectory, nominal_params("twin"), rec.summary["kd"], None)
+        assert split is not None and rec.summary["online_gp"] is online
+        return rec, split["bias"]
+
+    with_online, bias_on = run(True)
+    without, bias_off = run(False)
+    assert abs(bias_off) > 0.1  # the fleet GP does not know this truck
+    assert abs(bias_on) < 0.5 * abs(bias_off)
+    assert with_online.trajectory["online_samples"].max() == ControllerConfig().learning.online_samples
+    assert np.all(without.trajectory["online_roll"] == 0.0)
+    again, _ = run(True)
+    np.testing.assert_array_equal(again.trajectory["roll"], with_online.trajectory["roll"])
