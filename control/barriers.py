@@ -67,6 +67,15 @@ def sigma_margin(sigma_acc: float, probability: float, horizon_s: float) -> floa
     return z_score(probability) * sigma_acc * horizon_s * horizon_s / 2.0
 
 
+def margin_horizon(margin_time: float, speed: float, brake: float) -> float:
+    """The time T [s] over which an acceleration error displaces the truck: ``margin_time``,
+    but never longer than the truck takes to stop braking at ``brake`` [m/s^2] from ``speed``
+    [m/s], v / brake (a braked truck moves no further). Without the cap the margin grows as
+    the truck slows (the GP's sigma rises off its data) and the keep-out widens faster than
+    a braked truck can turn away from it."""
+    return min(margin_time, max(speed, 0.0) / brake)
+
+
 # --------------------------------------------------------------------- obstacle
 def planar_accel_and_jacobians(
     vel: np.ndarray, u: np.ndarray

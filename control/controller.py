@@ -23,7 +23,13 @@ import numpy as np
 
 from control.adaptation import OnlinePosterior, OnlineRollResidual, OnlineSample, online_sample
 from control.balance import Balance, BalanceState
-from control.barriers import obstacle_barrier, roll_barrier, roll_rate_barrier, sigma_margin
+from control.barriers import (
+    margin_horizon,
+    obstacle_barrier,
+    roll_barrier,
+    roll_rate_barrier,
+    sigma_margin,
+)
 from control.config import ControllerConfig
 from control.guidance import Guidance, GuidanceState, Phase
 from control.initiation import LiftModel
@@ -174,7 +180,7 @@ class SkiStuntController:
             mu, sig, along = np.zeros(3), np.zeros(3), np.zeros((cfg.mpc.horizon, 3))
         lateral = along[0, :2]
         n_vec = np.array([-math.sin(obs.yaw), math.cos(obs.yaw)])
-        margin_m, h_margin, roll_margin_h, roll_max = self._margins(sig)
+        margin_m, h_margin, roll_margin_h, roll_max = self._margins(sig, obs.speed)
 
         # guidance: phase, speed, nominal plan (line 4)
         g, gs = self.guidance.step(phase_state, obs, ref, float(lateral @ n_vec), margin_m, float(mu[2]))
@@ -318,13 +324,20 @@ class SkiStuntController:
             return None
         return online_sample(self.p, obs.roll, obs.roll_rate, obs.speed, obs.steer, q, self.cfg.steering.min_speed)
 
-    def _margins(self, sig: np.ndarray) -> tuple[float, float, float, float]:
+    def _margins(self, sig: np.ndarray, speed: float) -> tuple[float, float, float, float]:
         """(sigma margin on rho [m], the paper's margin on h [m^2], its margin on h_roll
-        [rad^2], the roll bound in use [rad]) for the GP sigma (DESIGN 2 item 8)."""
+        [rad^2], the roll bound in use [rad]) for the GP sigma (DESIGN 2 item 8) at the
+        truck's ``speed`` [m/s].
+
+        The sigma margin's horizon is ``margin_time`` capped at the time the truck takes to
+        stop at the turn set's braking (``barriers.margin_horizon``): the GP's sigma rises
+        off its data, below ~1.5 m/s on two wheels, and an uncapped margin grew as the
+        barrier braked the truck, until it stood still on two wheels."""
         b = self.cfg.barriers
         roll_max = self.band.hi
         if b.margin == "sigma":
-            m = sigma_margin(float(np.hypot(sig[0], sig[1])), b.margin_probability, b.margin_time)
+            horizon = margin_horizon(b.margin_time, speed, self.cfg.turns.brake_max)
+            m = sigma_margin(float(np.hypot(sig[0], sig[1])), b.margin_probability, horizon)
             if b.roll_margin_time > 0:
                 roll_max -= sigma_margin(float(sig[2]), b.margin_probability, b.roll_margin_time)
             return m, 0.0, 0.0, roll_max

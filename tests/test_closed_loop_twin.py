@@ -219,15 +219,19 @@ def test_a_twin_run_records_which_truck_it_drove(_run) -> None:
 
 
 def _fast_roll_rate_rms(trajectory) -> float:
-    """[deg/s] rms over the tracked rows of the observed roll rate less its 0.5 s moving
-    average: a limit cycle's signature."""
-    from scipy.ndimage import uniform_filter1d
+    """[deg/s] rms of the observed roll rate less its 0.5 s moving average, over the tracked
+    rows whose target holds still (0.5 s either side included): a limit cycle's signature.
+    The roll's answer to a target that steps (a new turn) is no cycle, and a run that reaches
+    its next turn a little sooner would otherwise count it."""
+    from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
     from scenarios.metrics import roll_tracking_rows
+    from scenarios.roll_tracking import MOVING_TARGET_DEG_S
 
     t = trajectory["t"]
     up = trajectory["two_wheel"].astype(bool) & trajectory["phase_balance"].astype(bool)
-    sel = roll_tracking_rows(t, up)
+    moving = np.abs(np.degrees(np.gradient(trajectory["roll_target"], t))) > MOVING_TARGET_DEG_S
+    sel = roll_tracking_rows(t, up) & ~maximum_filter1d(moving, 51)
     rate = np.degrees(trajectory["roll_rate_observed"])
     fast = rate - uniform_filter1d(rate, 25)
     return float(np.sqrt(np.mean(fast[sel] ** 2)))
