@@ -46,7 +46,8 @@ What it changes. The correction is added to the base model's roll mean wherever 
 controller asks (the state, the plan's states, the BEM and the roll law), and its roll
 slope to d mean / d roll. The variance stays the base's: the fleet GP was fitted on
 randomised trucks, so its noise and variance already cover a truck's spread about the
-fleet, and the margins keep that cover until the run's data have shown what the truck is.
+fleet, and the margins keep that cover (conservative: the online part only ever narrows the
+truck's error, never the margin).
 
 This is not an integral of the tracking error: it regresses the measured *acceleration*
 residual on the state, so it learns the model and leaves the tracking to the law; a target
