@@ -60,6 +60,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import cho_solve, cholesky, solve_triangular
 
 from control.config import LearningConfig
 from control.nominal import roll_drift, roll_gain, yaw_rate_from_steer
@@ -69,40 +70,38 @@ from control.residual import ResidualModel, ResidualPrediction, ResidualQuery
 
 @dataclass(frozen=True)
 class OnlineSample:
-    """What one balanced cycle leaves for the learner: its query's features (roll [rad],
-    steer [rad], speed [m/s]), the roll rate observed then [rad/s], the nominal roll
-    acceleration [rad/s^2] at its measured steer, the query, and the measured steer [rad]."""
+    """What one balanced cycle leaves for the learner: the controller's residual query at the
+    state (one row: its roll, steer and speed are the online GP's features), the roll rate
+    observed then [rad/s], the nominal roll acceleration at the measured steer [rad/s^2], and
+    the measured steer [rad]."""
 
-    roll: float
-    steer: float
-    speed: float
+    query: ResidualQuery
     roll_rate: float
     nominal_roll_dd: float
-    query: ResidualQuery
-    measured_steer: float = 0.0
+    measured_steer: float
 
 
 def online_sample(p: TruckParams, obs_roll: float, obs_roll_rate: float, obs_speed: float,
                   measured_steer: float, query: ResidualQuery, min_speed: float) -> OnlineSample:  # fmt: skip
     """One cycle's sample: the nominal roll acceleration at the measured steer (eq 3's yaw
-    rate, speed floored at ``min_speed`` as the law floors it) and the query's features."""
+    rate, speed floored at ``min_speed`` as the law floors it) beside the state's query."""
     v = max(obs_speed, min_speed)
     r = yaw_rate_from_steer(p, v, measured_steer, obs_roll)
     nominal = roll_drift(p, obs_roll) + roll_gain(p, obs_roll, v) * r
-    return OnlineSample(float(query.roll[0]), float(query.steer[0]), float(query.speed[0]),
-                        obs_roll_rate, nominal, query.rows(slice(0, 1)), measured_steer)  # fmt: skip
+    return OnlineSample(query.rows(slice(0, 1)), obs_roll_rate, nominal, measured_steer)
 
 
 @dataclass(frozen=True)
 class OnlinePosterior:
     """The online GP's posterior, a state value (``control.controller.ControllerState``):
     the held samples' scaled features ``x`` (n, 3) and residuals ``y`` (n,), oldest first,
-    the Cholesky factor of K + s_n^2 I (n, n) and alpha (n,); the last (at most three)
-    cycles' samples; and the cycles since the truck last came onto two wheels inside the
-    band. Arrays are never written in place: every update makes new ones."""
+    ``k`` = K + s_n^2 I (n, n), its lower Cholesky factor and alpha = k^-1 y (n,); the last (at most three) cycles' samples; and the cycles since the truck last
+    came onto two wheels inside the band. Arrays are never written in place: every update
+    makes new ones."""
 
     x: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     y: np.ndarray = field(default_factory=lambda: np.empty(0))
+    k: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
     chol: np.ndarray = field(default_factory=lambda: np.empty((0, 0)))
     alpha: np.ndarray = field(default_factory=lambda: np.empty(0))
     recent: tuple[OnlineSample, ...] = ()
@@ -125,18 +124,27 @@ class OnlineRollResidual:
         self.cfg = cfg
         self.dt = dt
         self._scale = 1.0 / np.array([cfg.online_roll_scale, cfg.online_steer_scale, cfg.online_speed_scale])
+        self._prior_var = cfg.online_bias_sd**2 + cfg.online_local_sd**2  # k(x, x)
         self.posterior = OnlinePosterior()
 
     def use(self, posterior: OnlinePosterior) -> None:
         """Answer queries from ``posterior`` (the controller sets this cycle's first)."""
         self.posterior = posterior
 
+    def _features(self, query: ResidualQuery) -> np.ndarray:
+        """The scaled features (roll, steer, speed) / length scales of each query (n, 3)."""
+        return np.stack([query.roll, query.steer, query.speed], axis=1) * self._scale
+
     # ------------------------------------------------------------------ learning
     def update(self, post: OnlinePosterior, sample: OnlineSample | None) -> OnlinePosterior:
         """The posterior after this cycle's sample, or None off two wheels or outside the
         band (which breaks the difference and restarts the settling time). Every
         ``online_every`` cycles, once the truck has been balancing for ``online_settle_s``,
-        the middle of the last three samples becomes a datum."""
+        the middle of the last three samples becomes a datum.
+
+        Cost: one kernel row against the held samples (the new datum's, for both the gate
+        and the kernel matrix, whose other entries are kept from the last update), one
+        Cholesky of at most ``online_samples`` squared and its solves."""
         if sample is None:
             return replace(post, recent=(), cycle=0)
         recent = (*post.recent, sample)[-3:]
@@ -150,18 +158,27 @@ class OnlineRollResidual:
         steer_rate = (last.measured_steer - first.measured_steer) / (2.0 * self.dt)
         base_mu = float(self.base.predict_roll(replace(mid.query, steer_rate=np.array([steer_rate])))[0][0])
         y = roll_dd - mid.nominal_roll_dd - base_mu
-        x = np.array([mid.roll, mid.steer, mid.speed]) * self._scale
-        mean, var = self._posterior(post, x[None, :])
-        if abs(y - mean[0]) > self.cfg.online_gate * math.sqrt(var[0] + self.cfg.online_noise_sd**2):
+        x = self._features(mid.query)[0]
+        kx = self._kernel(x[None, :], post.x)[0]  # (n,)
+        # the gate: the innovation against the predictive sd (the prior's before any datum)
+        mean, var = 0.0, self._prior_var
+        if post.samples:
+            v = solve_triangular(post.chol, kx, lower=True, check_finite=False)
+            mean, var = float(kx @ post.alpha), max(self._prior_var - float(v @ v), 0.0)
+        noise = self.cfg.online_noise_sd**2
+        if abs(y - mean) > self.cfg.online_gate * math.sqrt(var + noise):
             return post
-        keep = self.cfg.online_samples - 1  # the newest samples, this one included
-        xs = np.vstack([post.x[-keep:] if keep else post.x[:0], x[None, :]])
-        ys = np.append(post.y[-keep:] if keep else post.y[:0], y)
-        k = self._kernel(xs, xs)
-        k[np.diag_indices_from(k)] += self.cfg.online_noise_sd**2
-        chol = np.linalg.cholesky(k)
-        alpha = np.linalg.solve(chol.T, np.linalg.solve(chol, ys))
-        return replace(post, x=xs, y=ys, chol=chol, alpha=alpha)
+        drop = max(post.samples - (self.cfg.online_samples - 1), 0)  # the oldest, over the window
+        n = post.samples - drop
+        k = np.empty((n + 1, n + 1))
+        k[:n, :n] = post.k[drop:, drop:]
+        k[n, :n] = k[:n, n] = kx[drop:]
+        k[n, n] = self._prior_var + noise
+        xs = np.vstack([post.x[drop:], x[None, :]])
+        ys = np.append(post.y[drop:], y)
+        chol = cholesky(k, lower=True, check_finite=False)
+        alpha = cho_solve((chol, True), ys, check_finite=False)
+        return replace(post, x=xs, y=ys, k=k, chol=chol, alpha=alpha)
 
     def _kernel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """k(a, b) for scaled features a (n, 3), b (m, 3): (n, m)."""
@@ -169,29 +186,19 @@ class OnlineRollResidual:
         d2 = np.sum((a[:, None, :] - b[None, :, :]) ** 2, axis=2)
         return c.online_bias_sd**2 + c.online_local_sd**2 * np.exp(-0.5 * d2)
 
-    def _posterior(self, post: OnlinePosterior, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior mean and latent variance of d (each (n,)) at scaled features x (n, 3);
-        the prior's before any datum."""
-        c = self.cfg
-        prior = c.online_bias_sd**2 + c.online_local_sd**2
-        if post.samples == 0:
-            return np.zeros(len(x)), np.full(len(x), prior)
-        kx = self._kernel(x, post.x)
-        v = np.linalg.solve(post.chol, kx.T)
-        return kx @ post.alpha, np.maximum(prior - np.sum(v * v, axis=0), 0.0)
-
     def correction(self, query: ResidualQuery) -> tuple[np.ndarray, np.ndarray]:
         """The learnt roll correction m(x) [rad/s^2] (n,) and d m / d roll [1/s^2] (n,) at
-        the posterior in use."""
+        the posterior in use: m = s_b^2 sum(alpha) + local(x, X) alpha."""
         post = self.posterior
-        x = np.stack([query.roll, query.steer, query.speed], axis=1) * self._scale
+        x = self._features(query)
         if post.samples == 0:
             z = np.zeros(len(x))
             return z, z.copy()
-        local = self.cfg.online_local_sd**2 * np.exp(-0.5 * np.sum((x[:, None, :] - post.x[None, :, :]) ** 2, axis=2))
-        mean = (self.cfg.online_bias_sd**2 + local) @ post.alpha
+        diff = x[:, None, :] - post.x[None, :, :]
+        local = self.cfg.online_local_sd**2 * np.exp(-0.5 * np.sum(diff * diff, axis=2))
+        mean = self.cfg.online_bias_sd**2 * float(post.alpha.sum()) + local @ post.alpha
         # d/d roll of the local part: -(x_roll - X_roll) / l_roll per pair, in scaled units
-        slope = (-(x[:, None, 0] - post.x[None, :, 0]) * self._scale[0] * local) @ post.alpha
+        slope = (-diff[:, :, 0] * self._scale[0] * local) @ post.alpha
         return mean, slope
 
     # ------------------------------------------------------------------ ResidualModel

@@ -286,7 +286,7 @@ class SkiStuntController:
         steers = rows[:, 6]
         if lc.gp_steer_rate == "measured":  # each predicted state at its planned steer's rate
             rates = np.empty(h)
-            rates[0] = (obs.steer - st.steering.steer_measured) / cfg.dt
+            rates[0] = self._state_steer_rate(obs, st)
             rates[1:] = np.diff(steers) / cfg.dt
         else:
             rates = np.zeros(h)
@@ -310,10 +310,16 @@ class SkiStuntController:
             along[:, :2] = 0.0
         return mean[0], sig, along
 
+    def _state_steer_rate(self, obs: TruckState, st: ControllerState) -> float:
+        """The steer rate the GP is asked at, at the state [rad/s]: the measured steer's change
+        over the period with ``gp_steer_rate = "measured"``, else 0 (quasi-steady)."""
+        if self.cfg.learning.gp_steer_rate != "measured":
+            return 0.0
+        return (obs.steer - st.steering.steer_measured) / self.cfg.dt
+
     def _state_query(self, obs: TruckState, st: ControllerState, steer: float) -> ResidualQuery:
         """The residual query at the state, as row 0 of ``_residual_along``'s."""
-        lc = self.cfg.learning
-        rate = (obs.steer - st.steering.steer_measured) / self.cfg.dt if lc.gp_steer_rate == "measured" else 0.0
+        rate = self._state_steer_rate(obs, st)
         return ResidualQuery.single(obs.x_dot, obs.y_dot, obs.roll, obs.roll_rate, steer, obs.speed, rate)
 
     def _online_sample(self, obs: TruckState, q: ResidualQuery) -> OnlineSample | None:

@@ -37,7 +37,7 @@ def feed(model: OnlineRollResidual, accel, n: int, seed: int = 0, noise: float =
     rate = 0.0
     for k in range(n):
         roll = math.radians(4.0) * math.sin(0.05 * k)
-        observe(model, OnlineSample(roll, 0.05, 2.5, rate, 0.0, query(roll)))
+        observe(model, OnlineSample(query(roll), rate, 0.0, 0.0))
         rate += DT * (accel(roll) + noise * rng.standard_normal())
 
 
@@ -121,7 +121,8 @@ def test_sample_nominal_is_the_law_model_at_the_measured_steer() -> None:
     s = online_sample(P, roll, 0.1, speed, steer, query(roll, 0.0, speed), min_speed=0.5)
     expected = roll_drift(P, roll) + roll_gain(P, roll, speed) * yaw_rate_from_steer(P, speed, steer, roll)
     assert s.nominal_roll_dd == pytest.approx(expected)
-    assert s.steer == 0.0  # the features are the query's (the low-passed steer), not the measured one
+    assert s.query.steer[0] == 0.0  # the features are the query's (the low-passed steer), not the measured one
+    assert s.measured_steer == steer
 
 
 def test_an_update_leaves_the_posterior_it_was_given_unchanged() -> None:
